@@ -1,0 +1,74 @@
+"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again.
+
+Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
+written), 1 on a failure during the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+
+
+def _add_run(sub) -> None:
+    p = sub.add_parser("run", help="run a scene (default: the paper's Fig. 1 in a small box)",
+                       description="Run a scene and write log.h5, energy.png and summary.json.")
+    p.add_argument("scene", nargs="?", default=None,
+                   help="a scene file, or the name of a shipped scene (default: 'default')")
+    p.add_argument("--engine", choices=("edmd", "stepped"), help="override [engine] kind")
+    p.add_argument("--arch", choices=("cpu", "gpu"), help="override [engine] arch")
+    p.add_argument("--out", type=Path, help="output folder (default: renders/<scene>/)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one scene value (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary on the terminal")
+
+
+def _run(args) -> int:
+    from .engines.base import CollapseError
+    from .run import RENDERS, run_scene
+    from .scene import SceneError, load_scene
+
+    overrides = list(args.overrides)
+    if args.engine:
+        overrides.append(f"engine.kind={args.engine}")
+    if args.arch:
+        overrides.append(f"engine.arch={args.arch}")
+    try:
+        scene = load_scene(args.scene, overrides)
+    except SceneError as err:
+        print(f"granular: error: {err}", file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else RENDERS / scene.name
+    try:
+        run_scene(scene, out, progress=not args.quiet, quiet=args.quiet)
+    except CollapseError as err:
+        print(f"granular: run stopped: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("granular: interrupted; the log keeps what was written", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"granular {__version__}")
+    sub = parser.add_subparsers(dest="command")
+    _add_run(sub)
+    from .render import rerender
+
+    rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        return _run(args)
+    if args.command == "render":
+        return rerender.run(args)
+    parser.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

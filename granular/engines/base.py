@@ -1,0 +1,141 @@
+"""The interface every engine offers, and what they share: observables and the rescaling rule.
+
+An engine owns the clock of a :class:`State`. ``advance(until_time, until_collisions)`` runs
+until the first of the two is reached and leaves every particle synchronised at the
+engine's current time, so observers see one consistent configuration.
+"""
+
+
+import abc
+import math
+
+import numpy as np
+import taichi as ti
+
+from ..collision import RuleFlags
+from ..state import State, vec3
+
+
+class CollapseError(RuntimeError):
+    """Inelastic collapse: collisions pile up in finite time (physics.md, TC model)."""
+
+
+@ti.kernel
+def _kinetic_sums(velocity: ti.types.ndarray(dtype=vec3, ndim=1),
+                  spin: ti.types.ndarray(dtype=vec3, ndim=1),
+                  out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+    """out = [sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count].
+
+    Serial, so that the sums (and every output) are the same bit for bit from run to run.
+    """
+    for k in range(6):
+        out[k] = 0.0
+    ti.loop_config(serialize=True)
+    for i in range(velocity.shape[0]):
+        v, w = velocity[i], spin[i]
+        out[0] += v.dot(v)
+        out[1] += w.dot(w)
+        out[2] += v[0]
+        out[3] += v[1]
+        out[4] += v[2]
+        x = v.dot(v) + w.dot(w)
+        if ti.math.isnan(x) or ti.math.isinf(x):
+            out[5] += 1.0
+
+
+class Engine(abc.ABC):
+    """One interface for ``edmd`` and ``stepped``. Subclasses set ``name``."""
+
+    name = "engine"
+
+    def __init__(self, state: State, rule: RuleFlags, normal_restitution: float,
+                 tangential_restitution: float, friction: float | None, tc: float | None,
+                 rescale_factor: float = 1e4):
+        self.state = state
+        self.rule = rule
+        self.normal_restitution = normal_restitution
+        self.tangential_restitution = tangential_restitution
+        self.friction = 0.0 if friction is None else friction
+        self.tc = 0.0 if tc is None else tc
+        self.rescale_factor = rescale_factor
+        self.collisions = 0
+        self._sums = ti.ndarray(ti.f64, shape=6)
+        self.reference_temperature = self.temperatures()[0] or 1.0
+
+    # -- the interface -------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def time(self) -> float:
+        """Physical time of the synchronised state."""
+
+    @abc.abstractmethod
+    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
+        """Run until physical time ``until_time`` or ``until_collisions`` collisions in all."""
+
+    @property
+    @abc.abstractmethod
+    def energy_lost(self) -> float:
+        """Sum of the per-collision kinetic energy losses so far, physical units."""
+
+    def counters(self) -> dict:
+        """Engine-specific counters for the log and the summary."""
+        return {}
+
+    # -- shared --------------------------------------------------------------------
+    @property
+    def collisions_per_particle(self) -> float:
+        return 2.0 * self.collisions / self.state.n
+
+    def kinetic_sums(self) -> np.ndarray:
+        """[sum v^2, sum w^2, P_x, P_y, P_z, non-finite] in internal units."""
+        _kinetic_sums(self.state.velocity, self.state.spin, self._sums)
+        return self._sums.to_numpy()
+
+    def temperatures(self) -> tuple[float, float]:
+        """Physical (T, R) = (<v^2>/3, I <w^2>/3) with I = k/4."""
+        s = self.kinetic_sums()
+        scale2 = self.state.velocity_scale ** 2
+        n = self.state.n
+        return s[0] / (3 * n) / scale2, self.state.inertia_factor / 4.0 * s[1] / (3 * n) / scale2
+
+    def observables(self) -> dict:
+        """Physical observables of the synchronised state (names as in the log)."""
+        s = self.kinetic_sums()
+        st = self.state
+        scale = st.velocity_scale
+        n = st.n
+        e_tr = 0.5 * s[0] / scale ** 2
+        e_rot = 0.5 * st.inertia_factor / 4.0 * s[1] / scale ** 2
+        return {
+            "time": self.time,
+            "collisions": self.collisions,
+            "collisions_per_particle": self.collisions_per_particle,
+            "kinetic_energy_translational": e_tr,
+            "kinetic_energy_rotational": e_rot,
+            "temperature_translational": 2.0 * e_tr / (3 * n),
+            "temperature_rotational": 2.0 * e_rot / (3 * n),
+            "total_momentum": s[2:5] / scale,
+            "energy_lost": self.energy_lost,
+            "non_finite": int(s[5]),
+        }
+
+    def needs_rescale(self) -> bool:
+        """True when the internal temperature fell below reference / rescale_factor."""
+        t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
+        return t_internal < self.reference_temperature / self.rescale_factor
+
+
+def make_engine(kind: str, state: State, scene, **options) -> Engine:
+    """Build the engine a scene names (imports only that engine's kernels)."""
+    c = scene.collision
+    rule = RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None)
+    common = dict(state=state, rule=rule, normal_restitution=c.normal_restitution,
+                  tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
+                  rescale_factor=scene.engine.rescale_factor)
+    if kind == "edmd":
+        from .edmd import EventDrivenEngine
+        return EventDrivenEngine(**common, **options)
+    if kind == "stepped":
+        from .stepped import SteppedEngine
+        return SteppedEngine(**common, settings=scene.engine, **options)
+    raise ValueError(f"unknown engine kind {kind!r}")

@@ -1,0 +1,77 @@
+"""Figures like the paper's: T and R against time on log-log axes with the theory and the
+t^-2 asymptotes, and R/T against time (physics.md points 4 and 5)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import theory  # noqa: E402
+
+
+def theory_curves(scene, t: np.ndarray, T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
+    c, s = scene.collision, scene.system
+    return theory.temperatures_vs_time(t, c.normal_restitution, c.tangential_restitution,
+                                       s.inertia_factor, s.packing_fraction, T0, R0)
+
+
+def asymptote_amplitude(scene, t_end: float, T0: float, R0: float) -> float | None:
+    """C of the late-time law T ~ C / t^2 (Haff with two temperatures, physics.md point 5),
+    from the theory at its last point t1: T(t) = T1 / (1 + (t - t1)/t0)^2 -> T1 t0^2 / t^2."""
+    c, s = scene.collision, scene.system
+    e, beta, k, phi = c.normal_restitution, c.tangential_restitution, s.inertia_factor, s.packing_fraction
+    if not math.isfinite(theory.asymptotic_ratio(e, beta, k)):
+        return None
+    T1 = float(theory_curves(scene, np.array([t_end]), T0, R0)[0][0])
+    t0 = theory.haff_time(e, beta, k, phi, T1)
+    if not math.isfinite(t0):
+        return None
+    return T1 * t0 ** 2
+
+
+def energy_figure(scene, log: dict, path: Path) -> None:
+    """Write the two-panel figure of a run's log to ``path`` (PNG)."""
+    t, T, R = log["time"], log["temperature_translational"], log["temperature_rotational"]
+    T0, R0 = float(T[0]), float(R[0])
+    c = scene.collision
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    G = theory.coefficients(c.normal_restitution, c.tangential_restitution,
+                            scene.system.inertia_factor, scene.system.packing_fraction).G
+    tau = G * math.sqrt(T0) * t  # the paper's time unit
+    positive = t > 0
+    tt = np.geomspace(max(t[positive].min(), 1e-12), t.max(), 400) if positive.any() else np.array([0.0])
+    Tt, Rt = theory_curves(scene, tt, T0, R0)
+    tau_t = G * math.sqrt(T0) * tt
+    ax.loglog(tau[positive], T[positive], "o", ms=3, color="C1", label="T  (simulation)")
+    ax.loglog(tau[positive], R[positive], "s", ms=3, color="C0", label="R  (simulation)")
+    ax.loglog(tau_t, Tt, "-", color="C1", lw=1.2, label="T  (two-temperature theory)")
+    ax.loglog(tau_t, Rt, "-", color="C0", lw=1.2, label="R  (theory)")
+    amplitude = asymptote_amplitude(scene, float(tt[-1]), T0, R0)
+    if amplitude is not None:
+        r = theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, scene.system.inertia_factor)
+        late = tt > tt[-1] / 1e3
+        ax.loglog(tau_t[late], amplitude / tt[late] ** 2, "--", color="C1", lw=0.9, label=r"$t^{-2}$ asymptotes")
+        ax.loglog(tau_t[late], r * amplitude / tt[late] ** 2, "--", color="C0", lw=0.9)
+    ax.set_xlabel(r"$\tau = G\,\sqrt{T(0)}\;t$")
+    ax.set_ylabel("temperature")
+    ax.set_title(f"{scene.name}: e = {c.normal_restitution:g}, beta = {c.tangential_restitution:g}, "
+                 f"k = {scene.system.inertia_factor:g}, N = {scene.system.n}, phi = {scene.system.packing_fraction:g}",
+                 fontsize=9)
+    ax.legend(fontsize=8)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bx.semilogx(tau[positive], (R / T)[positive], "o", ms=3, color="C2", label="R/T (simulation)")
+        bx.semilogx(tau_t, Rt / Tt, "-", color="C2", lw=1.2, label="R/T (theory)")
+    r = theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, scene.system.inertia_factor)
+    if math.isfinite(r):
+        bx.axhline(r, color="k", ls=":", lw=0.9, label=f"asymptotic ratio r = {r:.4g}")
+    bx.set_xlabel(r"$\tau = G\,\sqrt{T(0)}\;t$")
+    bx.set_ylabel("R / T")
+    bx.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

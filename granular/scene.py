@@ -1,0 +1,243 @@
+"""Scenes: one TOML file parsed into frozen dataclasses, every field checked (see schema.py).
+ Optional sections (``[snapshots]``,
+``[render]``) are ``None`` when the scene does not ask for them, so nothing is
+allocated or compiled for them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import theory
+from .render.settings import RenderSettings
+from .schema import SceneError, param, parse_section
+
+__all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene", "parse_section", "param"]
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class System:
+    """N unit spheres in a cubic periodic box (physics.md, Particles)."""
+
+    n: int = param(lo=2, hi=100_000_000, doc="number of spheres")
+    packing_fraction: float = param(lo=0.0, hi=0.5, lo_open=True, doc="phi = N pi a^3 / (6 V)")
+    inertia_factor: float = param(0.4, lo=0.0, hi=2.0 / 3.0, lo_open=True, doc="k = 4 I / (M a^2)")
+    seed: int = param(1, lo=0, hi=2**63 - 1, doc="decides the initial state")
+
+    @property
+    def box_length(self) -> float:
+        return theory.box_length(self.n, self.packing_fraction)
+
+
+@dataclass(frozen=True)
+class Collision:
+    """Restitution coefficients and the optional Walton friction and TC models."""
+
+    normal_restitution: float = param(lo=0.0, hi=1.0, doc="e")
+    tangential_restitution: float = param(lo=-1.0, hi=1.0, doc="beta (beta0 with friction)")
+    friction: float | None = param(None, lo=0.0, lo_open=True, doc="Coulomb mu (Walton's model)")
+    tc: float | None = param(None, lo=0.0, doc="TC model duration t_c")
+
+    @property
+    def rough(self) -> bool:
+        """Do spins ever change? Not for beta = -1 without friction."""
+        return self.tangential_restitution > -1.0 or self.friction is not None
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Maxwellian start at exactly the given temperatures, after melting the lattice."""
+
+    temperature_translational: float = param(lo=0.0, lo_open=True, doc="T(0)")
+    temperature_rotational: float = param(lo=0.0, doc="R(0)")
+    melt_collisions_per_particle: float = param(
+        3.0, lo=0.0, hi=1000.0, doc="elastic smooth collisions that melt the start lattice")
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Which engine advances the state, and its accuracy settings."""
+
+    kind: str = param("edmd", choices=("edmd", "stepped"))
+    arch: str = param("cpu", choices=("cpu", "gpu"))
+    precision: str = param("f64", choices=("f64", "f32"), doc="stepped only; edmd is always f64")
+    rescale_factor: float = param(
+        1e4, lo=1.0, lo_open=True, hi=1e100,
+        doc="when T has fallen by this factor, velocities and spins are rescaled back")
+    rule: str = param("exact", choices=("exact", "mutual"), doc="stepped: parallel resolution rule")
+    step_fraction: float = param(0.25, lo=0.0, hi=10.0, lo_open=True,
+                                 doc="stepped: step length in Enskog mean free times")
+    skin: float | None = param(None, lo=0.0, lo_open=True, doc="stepped: Verlet skin (auto if absent)")
+
+
+@dataclass(frozen=True)
+class Run:
+    """When to stop: the first of the criteria given."""
+
+    until_time: float | None = param(None, lo=0.0, lo_open=True)
+    until_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True)
+    until_temperature_ratio: float | None = param(None, lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                                                  doc="stop when T/T(0) falls below it")
+
+
+@dataclass(frozen=True)
+class Log:
+    """The energy log: log-spaced in time and at least once per collision per particle."""
+
+    points_per_decade: int = param(10, lo=1, hi=1000)
+    every_collisions_per_particle: float = param(1.0, lo=0.0, hi=1e6, lo_open=True)
+    first_time: float = param(0.01, lo=0.0, lo_open=True,
+                              doc="first log-spaced point, in initial Enskog mean free times")
+
+
+@dataclass(frozen=True)
+class Snapshots:
+    """Particle snapshots in /particles/ (H5MD), on a schedule."""
+
+    every_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True)
+    points_per_decade: int | None = param(None, lo=1, hi=1000, doc="log-spaced in time")
+
+
+SECTIONS: dict[str, type] = {
+    "system": System,
+    "collision": Collision,
+    "initial": Initial,
+    "engine": Engine,
+    "run": Run,
+    "log": Log,
+}
+
+OPTIONAL_SECTIONS: dict[str, type] = {
+    "snapshots": Snapshots,
+    "render": RenderSettings,
+}
+TOP_LEVEL_KEYS = ("description",)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A parsed, checked scene. ``source`` is the TOML text as written (before --set)."""
+
+    name: str
+    description: str
+    system: System
+    collision: Collision
+    initial: Initial
+    engine: Engine
+    run: Run
+    log: Log
+    snapshots: Snapshots | None
+    source: str
+    overrides: tuple[str, ...] = ()
+    render: RenderSettings | None = None
+
+    def resolved(self) -> dict:
+        """Every value, defaults included, as plain data."""
+        out = {"name": self.name, "description": self.description}
+        for key in (*SECTIONS, *OPTIONAL_SECTIONS):
+            section = getattr(self, key)
+            out[key] = None if section is None else dataclasses.asdict(section)
+        out["derived"] = {"box_length": self.system.box_length}
+        return out
+
+
+def _parse_override(text: str) -> tuple[str, str, Any]:
+    """'section.key=value' with the value read as TOML (bare words as strings)."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise SceneError(f"--set {text!r}: expected section.key=value")
+    lhs, raw = text.split("=", 1)
+    section, key = (part.strip() for part in lhs.split(".", 1))
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, key, value
+
+
+def _cross_checks(scene: Scene) -> None:
+    """Checks that involve more than one field."""
+    s = scene.system
+    L = s.box_length
+    if L < 4.0:
+        raise SceneError(
+            f"system.n = {s.n} is too small for system.packing_fraction = {s.packing_fraction:g}: "
+            f"the box edge {L:.3g} must be at least 4 diameters (raise n or lower the packing fraction)")
+    r = scene.run
+    if r.until_time is None and r.until_collisions_per_particle is None and r.until_temperature_ratio is None:
+        raise SceneError("[run] needs at least one of until_time, until_collisions_per_particle, "
+                         "until_temperature_ratio")
+    if scene.engine.kind == "edmd" and scene.engine.precision != "f64":
+        raise SceneError("engine.precision = 'f32' is only for engine.kind = 'stepped' (edmd is exact, f64)")
+    if r.until_temperature_ratio is not None:
+        c = scene.collision
+        if c.normal_restitution == 1.0 and (c.tangential_restitution in (-1.0, 1.0)) and c.friction is None:
+            raise SceneError("run.until_temperature_ratio can never be reached: e = 1 and beta = +-1 "
+                             "conserve energy")
+    if scene.snapshots is not None:
+        sn = scene.snapshots
+        if sn.every_collisions_per_particle is None and sn.points_per_decade is None:
+            raise SceneError("[snapshots] needs every_collisions_per_particle or points_per_decade")
+
+
+def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) -> Scene:
+    """Parse TOML text into a checked :class:`Scene`; ``overrides`` are 'section.key=value'."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"not valid TOML: {err}") from None
+    for item in overrides:
+        section, key, value = _parse_override(item)
+        data.setdefault(section, {})
+        if not isinstance(data[section], dict):
+            raise SceneError(f"--set {item!r}: '{section}' is not a section")
+        data[section][key] = value
+    known = (*SECTIONS, *OPTIONAL_SECTIONS, *TOP_LEVEL_KEYS)
+    for key in data:
+        if key not in known:
+            near = difflib.get_close_matches(key, known, n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else f"; valid sections: {', '.join(known)}"
+            raise SceneError(f"unknown section '{key}'{hint}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise SceneError("description must be a string")
+    parts = {key: parse_section(cls, data.get(key, {}), key) for key, cls in SECTIONS.items()}
+    parts.update({key: (parse_section(cls, data[key], key) if key in data else None)
+                  for key, cls in OPTIONAL_SECTIONS.items()})
+    scene = Scene(name=name, description=description, source=text, overrides=tuple(overrides), **parts)
+    _cross_checks(scene)
+    return scene
+
+
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+DEFAULT_SCENE = "default"
+
+
+def find_scene(spec: str | None) -> Path:
+    """A scene path, or a bare name looked up in ./scenes/ and the project's scenes/."""
+    spec = spec or DEFAULT_SCENE
+    path = Path(spec)
+    if path.is_file():
+        return path
+    for folder in (Path.cwd() / "scenes", SCENES_DIR):
+        candidate = folder / (path.name if path.suffix == ".toml" else f"{spec}.toml")
+        if candidate.is_file():
+            return candidate
+    known = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+    near = difflib.get_close_matches(path.stem, known, n=1)
+    hint = f"; did you mean '{near[0]}'?" if near else f"; shipped scenes: {', '.join(known)}"
+    raise SceneError(f"no scene file '{spec}'{hint}")
+
+
+def load_scene(spec: str | None, overrides: typing.Sequence[str] = ()) -> Scene:
+    """Find, read and check a scene (see :func:`find_scene`)."""
+    path = find_scene(spec)
+    return load_scene_text(path.read_text(), path.stem, overrides)

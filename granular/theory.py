@@ -1,0 +1,150 @@
+"""Kinetic theory of the homogeneous cooling rough gas (physics.md, "The theory").
+
+NumPy only. Units: diameter a = mass M = 1, k_B = 1. Temperatures per degree of
+freedom: T = <v^2>/3 (translational), R = I <w^2>/3 (rotational), I = k/4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+
+def box_length(n: int, packing_fraction: float) -> float:
+    """Edge L of the cubic box holding n unit spheres at volume fraction phi = n pi / (6 L^3)."""
+    return (n * math.pi / (6.0 * packing_fraction)) ** (1.0 / 3.0)
+
+
+def contact_value(packing_fraction: float) -> float:
+    """Carnahan-Starling pair correlation at contact, g(a) = (1 - phi/2) / (1 - phi)^3."""
+    phi = packing_fraction
+    return (1.0 - phi / 2.0) / (1.0 - phi) ** 3
+
+
+def tangential_eta(tangential_restitution: float, inertia_factor: float) -> float:
+    """eta_t = k (1 + beta) / (2 (1 + k))."""
+    k = inertia_factor
+    return k * (1.0 + tangential_restitution) / (2.0 * (1.0 + k))
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """A, B, C of the two-temperature equations and the prefactor G (physics.md)."""
+
+    A: float
+    B: float
+    C: float
+    G: float
+
+
+def coefficients(normal_restitution: float, tangential_restitution: float,
+                 inertia_factor: float, packing_fraction: float = 0.0) -> Coefficients:
+    """A = (1-e^2)/4 + eta_t (1-eta_t), B = eta_t^2/k, C = (eta_t/k)(1 - eta_t/k),
+    G = (16/3) a^2 n g(a) sqrt(pi/M) with n = 6 phi / pi."""
+    e, k = normal_restitution, inertia_factor
+    eta = tangential_eta(tangential_restitution, k)
+    A = (1.0 - e * e) / 4.0 + eta * (1.0 - eta)
+    B = eta * eta / k
+    C = (eta / k) * (1.0 - eta / k)
+    density = 6.0 * packing_fraction / math.pi
+    G = 16.0 / 3.0 * density * contact_value(packing_fraction) * math.sqrt(math.pi)
+    return Coefficients(A, B, C, G)
+
+
+def enskog_collision_rate(packing_fraction: float, temperature: float) -> float:
+    """Collisions per particle per unit time, omega_E = 4 a^2 n g(a) sqrt(pi T / M) = (3/4) G sqrt(T)."""
+    density = 6.0 * packing_fraction / math.pi
+    return 4.0 * density * contact_value(packing_fraction) * math.sqrt(math.pi * temperature)
+
+
+def mean_free_time(packing_fraction: float, temperature: float) -> float:
+    """1 / omega_E."""
+    return 1.0 / enskog_collision_rate(packing_fraction, temperature)
+
+
+def asymptotic_ratio(normal_restitution: float, tangential_restitution: float,
+                     inertia_factor: float) -> float:
+    """R/T -> r = c + sqrt(1 + c^2), c = (A - C) / (2 B) (physics.md point 4).
+
+    For beta = -1 (B = 0) the spins never change while T decays, so r = inf.
+    """
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    if co.B == 0.0:
+        return math.inf
+    c = (co.A - co.C) / (2.0 * co.B)
+    return c + math.sqrt(1.0 + c * c)
+
+
+def initial_rates(normal_restitution: float, tangential_restitution: float,
+                  inertia_factor: float, packing_fraction: float,
+                  temperature: float) -> tuple[float, float]:
+    """(dT/dt, dR/dt) at T = R = T0 (physics.md point 3)."""
+    e, beta, k = normal_restitution, tangential_restitution, inertia_factor
+    G = coefficients(e, beta, k, packing_fraction).G
+    scale = G / 4.0 * temperature ** 1.5
+    dT = -scale * ((1.0 - e * e) + k / (1.0 + k) * (1.0 - beta * beta))
+    dR = -scale * (1.0 - beta * beta) / (1.0 + k)
+    return dT, dR
+
+
+def rate_matrix(normal_restitution: float, tangential_restitution: float,
+                inertia_factor: float) -> np.ndarray:
+    """The matrix of d(T, R)/ds = (4/3) [[-A, B], [B, -C]] (T, R), s = collisions per particle."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    return 4.0 / 3.0 * np.array([[-co.A, co.B], [co.B, -co.C]])
+
+
+def temperatures_vs_collisions(s, normal_restitution: float, tangential_restitution: float,
+                               inertia_factor: float, T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form T(s), R(s) of the linear collision-count equations (physics.md point 2).
+
+    The rate matrix is symmetric, so (T, R)(s) = V exp(L s) V^T (T0, R0).
+    """
+    s = np.asarray(s, dtype=float)
+    lam, vec = np.linalg.eigh(rate_matrix(normal_restitution, tangential_restitution, inertia_factor))
+    proj = vec.T @ np.array([T0, R0], dtype=float)
+    modes = np.exp(np.multiply.outer(s, lam)) * proj
+    out = modes @ vec.T
+    return out[..., 0], out[..., 1]
+
+
+def temperatures_vs_time(t, normal_restitution: float, tangential_restitution: float,
+                         inertia_factor: float, packing_fraction: float,
+                         T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
+    """T(t), R(t) of the two-temperature equations in physical time.
+
+    Uses the closed form in s and dt/ds = 1 / omega_E(T(s)) (physics.md point 1), integrated
+    by the trapezoidal rule on a fine grid in log s; accurate to ~1e-6 relative.
+    """
+    t = np.asarray(t, dtype=float)
+    G = coefficients(normal_restitution, tangential_restitution, inertia_factor, packing_fraction).G
+    lam, _ = np.linalg.eigh(rate_matrix(normal_restitution, tangential_restitution, inertia_factor))
+    slowest = max(abs(lam.max()), 1e-12)
+    # s grid: from 0 to far beyond the largest requested time (T falls like exp(lam s)).
+    s_grid = np.concatenate([[0.0], np.geomspace(1e-9, 1.0, 400)[:-1],
+                             np.geomspace(1.0, 1.0 + 400.0 / slowest, 20000)])
+    Ts, Rs = temperatures_vs_collisions(s_grid, normal_restitution, tangential_restitution,
+                                        inertia_factor, T0, R0)
+    dtds = 1.0 / (0.75 * G * np.sqrt(np.maximum(Ts, 1e-300)))
+    t_grid = np.concatenate([[0.0], np.cumsum(0.5 * (dtds[1:] + dtds[:-1]) * np.diff(s_grid))])
+    if np.any(t > t_grid[-1]):
+        raise ValueError("time beyond the range of the theory grid")
+    logT = np.interp(t, t_grid, np.log(Ts))
+    logR = np.interp(t, t_grid, np.log(np.maximum(Rs, 1e-300)))
+    return np.exp(logT), np.exp(logR)
+
+
+def haff_time(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+              packing_fraction: float, temperature: float) -> float:
+    """t0 = 2 / (G (A - B r) sqrt(T(t1))) of T(t) = T(t1) / (1 + (t - t1)/t0)^2 (physics.md point 5).
+
+    For beta = -1 (no coupling) this is Haff's law with A = (1 - e^2)/4.
+    """
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor, packing_fraction)
+    r = asymptotic_ratio(normal_restitution, tangential_restitution, inertia_factor)
+    decay = co.A - (co.B * r if math.isfinite(r) else 0.0)
+    if decay <= 0.0:
+        return math.inf
+    return 2.0 / (co.G * decay * math.sqrt(temperature))

@@ -1,0 +1,95 @@
+"""Triggers decide *when* an observer acts (HOOMD-style); the simulation asks the engine to stop
+exactly at the next firing. A trigger fires in physical time or in collisions per particle."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+_EPS = 1e-12
+
+
+class Trigger:
+    """Base: ``pending()`` gives the next firing as (time, collisions_per_particle), inf if none."""
+
+    def pending(self) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def due(self, time: float, collisions_per_particle: float) -> bool:
+        t, s = self.pending()
+        return time >= t * (1 - _EPS) - _EPS or collisions_per_particle >= s * (1 - _EPS) - _EPS
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        """Move past the current point (called after the observer acted)."""
+        raise NotImplementedError
+
+
+@dataclass
+class LogSpacedTime(Trigger):
+    """Fires at t = 0 and at t_k = first * 10^(k / per_decade), k = 0, 1, ..."""
+
+    first: float
+    per_decade: int
+    _k: int = field(default=-1, init=False)
+
+    def _time(self, k: int) -> float:
+        return 0.0 if k < 0 else self.first * 10.0 ** (k / self.per_decade)
+
+    def pending(self) -> tuple[float, float]:
+        return self._time(self._k), math.inf
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        while self._time(self._k) <= time * (1 + _EPS) + _EPS:
+            self._k += 1
+
+
+@dataclass
+class EveryCollisions(Trigger):
+    """Fires at s = 0, every, 2 every, ... collisions per particle."""
+
+    every: float
+    _k: int = field(default=0, init=False)
+
+    def pending(self) -> tuple[float, float]:
+        return math.inf, self._k * self.every
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        while self._k * self.every <= collisions_per_particle * (1 + _EPS) + _EPS:
+            self._k += 1
+
+
+@dataclass
+class AtTimes(Trigger):
+    """Fires at the listed physical times."""
+
+    times: tuple[float, ...]
+    _k: int = field(default=0, init=False)
+
+    def __post_init__(self):
+        self.times = tuple(sorted(self.times))
+
+    def pending(self) -> tuple[float, float]:
+        return (self.times[self._k] if self._k < len(self.times) else math.inf), math.inf
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        while self._k < len(self.times) and self.times[self._k] <= time * (1 + _EPS) + _EPS:
+            self._k += 1
+
+
+@dataclass
+class AnyOf(Trigger):
+    """Fires when any of its parts does."""
+
+    parts: tuple[Trigger, ...]
+
+    def pending(self) -> tuple[float, float]:
+        points = [p.pending() for p in self.parts]
+        return min(p[0] for p in points), min(p[1] for p in points)
+
+    def due(self, time: float, collisions_per_particle: float) -> bool:
+        return any(p.due(time, collisions_per_particle) for p in self.parts)
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        for p in self.parts:
+            if p.due(time, collisions_per_particle):
+                p.passed(time, collisions_per_particle)
