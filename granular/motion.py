@@ -18,6 +18,6 @@ def turn_quaternion(q, w, dt):
             a0 * q[1] + a1 * q[0] + a2 * q[3] - a3 * q[2],
             a0 * q[2] - a1 * q[3] + a2 * q[0] + a3 * q[1],
             a0 * q[3] + a1 * q[2] - a2 * q[1] + a3 * q[0],
-        ], dt=q.dtype)
+        ])
         out = out / out.norm()
     return out

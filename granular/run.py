@@ -1,8 +1,9 @@
 """``granular run``: a scene in, a log, a plot and a summary out (issue: foundation, point 9).
 
 Nothing is written before the scene has been checked; outputs go to ``renders/<scene>/``
-unless ``--out`` says otherwise: ``log.h5`` (H5MD), ``energy.png``, ``summary.json`` and,
-for scenes with ``[render]``, the movie and stills.
+unless ``--out`` says otherwise: ``log.h5`` (H5MD energy log), ``energy.png``,
+``summary.json``, ``snapshots.h5md`` for scenes with ``[snapshots]`` (H5MD particles, which
+MDAnalysis reads), and the movie and stills for scenes with ``[render]``.
 """
 
 from __future__ import annotations
@@ -66,12 +67,10 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False)
     observers = []
     if out_dir is not None:
         from .observers.energy_log import EnergyLog
-        from .observers.h5md import H5MDFile
 
         extra = {"taichi_arch": scene.engine.arch, "python": platform.python_version(),
                  "machine": platform.machine(), "processor": platform.processor() or "unknown"}
-        h5 = H5MDFile(out_dir / "log.h5", scene, extra_parameters=extra)
-        observers.append(EnergyLog(h5, scene, log_trigger(scene)))
+        observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra))
         if scene.snapshots is not None:
             from .observers.snapshots import Snapshots
 
@@ -81,7 +80,8 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False)
                 parts.append(EveryCollisions(sn.every_collisions_per_particle))
             if sn.points_per_decade is not None:
                 parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), sn.points_per_decade))
-            observers.append(Snapshots(h5, scene, AnyOf(tuple(parts)), scene.system.n))
+            # a file of its own: MDAnalysis reads /observables by snapshot frame number
+            observers.append(Snapshots(out_dir / "snapshots.h5md", scene, AnyOf(tuple(parts)), scene.system.n))
         if scene.render is not None:
             from .render.observer import make_render_observers
 

@@ -218,7 +218,7 @@ def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) 
 
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
-DEFAULT_SCENE = "default"
+DEFAULT_SCENE = "fig1"
 
 
 def find_scene(spec: str | None) -> Path:

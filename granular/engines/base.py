@@ -22,25 +22,21 @@ class CollapseError(RuntimeError):
 
 @ti.kernel
 def _kinetic_sums(velocity: ti.types.ndarray(dtype=vec3, ndim=1),
-                  spin: ti.types.ndarray(dtype=vec3, ndim=1),
-                  out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
-    """out = [sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count].
+                  spin: ti.types.ndarray(dtype=vec3, ndim=1)) -> ti.types.vector(6, ti.f64):
+    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count].
 
     Serial, so that the sums (and every output) are the same bit for bit from run to run.
     """
-    for k in range(6):
-        out[k] = 0.0
+    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
     ti.loop_config(serialize=True)
     for i in range(velocity.shape[0]):
         v, w = velocity[i], spin[i]
-        out[0] += v.dot(v)
-        out[1] += w.dot(w)
-        out[2] += v[0]
-        out[3] += v[1]
-        out[4] += v[2]
         x = v.dot(v) + w.dot(w)
+        bad = 0.0
         if ti.math.isnan(x) or ti.math.isinf(x):
-            out[5] += 1.0
+            bad = 1.0
+        out += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad], dt=ti.f64)
+    return out
 
 
 class Engine(abc.ABC):
@@ -59,7 +55,6 @@ class Engine(abc.ABC):
         self.tc = 0.0 if tc is None else tc
         self.rescale_factor = rescale_factor
         self.collisions = 0
-        self._sums = ti.ndarray(ti.f64, shape=6)
         self.reference_temperature = self.temperatures()[0] or 1.0
 
     # -- the interface -------------------------------------------------------------
@@ -88,8 +83,7 @@ class Engine(abc.ABC):
 
     def kinetic_sums(self) -> np.ndarray:
         """[sum v^2, sum w^2, P_x, P_y, P_z, non-finite] in internal units."""
-        _kinetic_sums(self.state.velocity, self.state.spin, self._sums)
-        return self._sums.to_numpy()
+        return np.asarray(_kinetic_sums(self.state.velocity, self.state.spin))
 
     def temperatures(self) -> tuple[float, float]:
         """Physical (T, R) = (<v^2>/3, I <w^2>/3) with I = k/4."""

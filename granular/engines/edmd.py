@@ -348,11 +348,13 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
                leaves: ti.i32, t_stop: ti.f64, collision_stop: ti.i64, max_events: ti.i32,
                collapse_limit: ti.i32,
                rough: ti.template(), friction: ti.template(), tc: ti.template(),
-               orientation: ti.template()):
+               orientation: ti.template()) -> vec8:
     """Process events in time order, serially, until the next one lies after ``t_stop``,
     ``collision_stop`` collisions are done, ``max_events`` are processed, or a collapse.
 
     ``energy_lost[0]`` accumulates the physical loss (internal loss / velocity_scale^2).
+    Returns (collisions, now, next event time, status, status info, energy lost, 0, 0):
+    reading small arrays back costs about a millisecond each, a return value does not.
     Updates of global arrays are written as plain stores: ``+=`` on a global is an atomic.
     """
     L = box[B_L]
@@ -445,6 +447,9 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
                     q = i if p == 0 else j
                     predict(q, t, True, kin, info, times, head, ncell, size, L)
                     schedule(q, tree_time, tree_id, times, leaves)
+    return ti.Vector([ti.cast(counters[C_COLLISIONS], ti.f64), box[B_NOW], tree_time[1],
+                      ti.cast(counters[C_STATUS], ti.f64), ti.cast(counters[C_STATUS_INFO], ti.f64),
+                      energy_lost[0], 0.0, 0.0], dt=ti.f64)
 
 
 @ti.kernel
@@ -506,6 +511,7 @@ class EventDrivenEngine(Engine):
         self.box = ti.ndarray(ti.f64, shape=11)
         self._epoch = st.time_offset
         self._now = 0.0
+        self._energy_lost = 0.0
         self._write_box()
         load(st.position, st.velocity, self.kin, self.info, self.head, self.box)
         self._predict_all()
@@ -524,9 +530,9 @@ class EventDrivenEngine(Engine):
         predict_all(self.kin, self.info, self.times, self.head, self.tree_time, self.tree_id,
                     self.box, self.leaves)
 
-    def _run(self, t_stop: float, collision_stop: int, max_events: int) -> None:
+    def _run(self, t_stop: float, collision_stop: int, max_events: int) -> np.ndarray:
         st, r = self.state, self.rule
-        run_events(self.kin, st.spin, self.quat, self.info, self.times, self.head,
+        return run_events(self.kin, st.spin, self.quat, self.info, self.times, self.head,
                    self.tree_time, self.tree_id, self.last_collision, self.window_start, self.window_count,
                    self.box, self.counter_array, self.energy_lost_array,
                    self.leaves, t_stop, collision_stop, max_events, self.collapse_limit,
@@ -537,10 +543,10 @@ class EventDrivenEngine(Engine):
         export(self._now, self.kin, st.position, st.velocity, st.spin, st.clock, self.quat,
                st.orientation is not None)
 
-    def _check_status(self, counters: np.ndarray) -> None:
-        if counters[C_STATUS] == STATUS_COLLAPSE:
+    def _check_status(self, status: int, sphere: int) -> None:
+        if status == STATUS_COLLAPSE:
             raise CollapseError(
-                f"inelastic collapse at t = {self.time:.6g}: sphere {int(counters[C_STATUS_INFO])} "
+                f"inelastic collapse at t = {self.time:.6g}: sphere {sphere} "
                 f"collided more than {self.collapse_limit} times within {self.collapse_window:g} "
                 f"initial mean free times; switch on the TC model ([collision] tc = ...) to go on")
 
@@ -551,19 +557,17 @@ class EventDrivenEngine(Engine):
 
     @property
     def energy_lost(self) -> float:
-        return float(self.energy_lost_array.to_numpy()[0])
+        return self._energy_lost
 
     def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
         st = self.state
         collision_stop = int(min(until_collisions, 2**62))
         t_stop = (until_time - self._epoch) / st.velocity_scale
         while True:
-            self._run(t_stop=t_stop, collision_stop=collision_stop, max_events=self.events_per_call)
-            counters = self.counter_array.to_numpy()
-            self.collisions = int(counters[C_COLLISIONS])
-            self._now = float(self.box.to_numpy()[B_NOW])
-            self._check_status(counters)
-            next_event = float(self.tree_time.to_numpy()[1])
+            out = self._run(t_stop=t_stop, collision_stop=collision_stop, max_events=self.events_per_call)
+            self.collisions, self._now, next_event = int(out[0]), float(out[1]), float(out[2])
+            self._energy_lost = float(out[5])
+            self._check_status(int(out[3]), int(out[4]))
             if self.collisions >= collision_stop:
                 break
             if next_event > t_stop:

@@ -1,0 +1,901 @@
+"""The parallel time-stepped engine (design.md, stepped; "The exactness rule for parallel resolution").
+
+Time is cut into steps of adaptive length (``step_fraction`` Enskog mean free times). Inside a
+step every sphere keeps its own clock (delayed states, as in edmd) and its earliest candidate
+collision ``(cand_t, cand_p)`` with a partner from its Verlet list. Round after round, a set of
+conflict-free pairs is resolved in parallel, until no candidate lies before the step's end:
+
+* ``exact``: pair (i, j) is resolved when p_i = j, p_j = i and t_i is no later than the candidate
+  of every sphere in the lists of i and j (the local-minimum rule). A pair found overlapping at its
+  common clock (beyond round-off) betrays an out-of-order event: the step is then restored from
+  its checkpoint and replayed serially (an event-driven loop inside the step), so the result is
+  exact. A deadlock (ties) is repaired the same way.
+* ``mutual``: pair (i, j) is resolved when each is the other's earliest candidate. Faster per
+  round, approximate: every overlap found is counted (``violations``) and resolved at once.
+
+Re-prediction after a round touches only the collided spheres and their neighbours: a sphere's
+candidate can only be invalidated by its partner colliding, and only a collided sphere can offer
+an earlier one. Candidates stay valid across steps (they are absolute times); they are recomputed
+for everyone only after a list rebuild.
+
+Verlet lists (cut-off 1 + skin) are rebuilt in parallel from a cell list (counting sort by cell)
+when the two largest displacements since the last build could add up to more than the skin
+before the step's end; after the step the bound is checked again with the path actually flown
+(collisions can speed a sphere up), and a step that broke it is restored and redone with fresh
+lists. Everything is f64 (``precision = "f32"`` is refused, naming the field).
+
+Candidate pair times are computed canonically (lower index first), both spheres brought to their
+common clock, so that i and j see bit-identical times.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .. import theory
+from ..collision import resolve
+from ..motion import turn_quaternion
+from ..state import vec3, vec4
+from .base import CollapseError, Engine
+
+i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
+i64a = ti.types.ndarray(dtype=ti.i64, ndim=1)
+f64a = ti.types.ndarray(dtype=ti.f64, ndim=1)
+vec3a = ti.types.ndarray(dtype=vec3, ndim=1)
+vec4a = ti.types.ndarray(dtype=vec4, ndim=1)
+
+INF = math.inf
+NONE = -1
+OVERLAP_TOL = 1e-9  # |r|^2 - 1 below -OVERLAP_TOL at a common clock: an out-of-order event
+
+# small i32 counters ``lc`` (list lengths and flags, reset per round or per step)
+L_PEND, L_PAIRS, L_TOUCHED, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE = range(8)
+# i64 totals ``tot`` (part of the checkpoint)
+T_COLL, T_REC = 0, 1
+# f64 scalars ``par``
+P_L, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE, P_CUT2 = range(9)
+
+
+# --------------------------------------------------------------------------- free flight
+@ti.func
+def bring_to(i, t, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spin: vec3a, quat: vec4a,
+             orientation: ti.template()):
+    """Advance sphere i's delayed state to internal time t; add the flown length to path[i]."""
+    dt = t - clock[i]
+    v = vel[i]
+    pos[i] = pos[i] + v * dt
+    clock[i] = t
+    path[i] = path[i] + v.norm() * dt
+    if ti.static(orientation):
+        quat[i] = turn_quaternion(quat[i], spin[i], dt)
+
+
+@ti.func
+def nearest_image(dr, L):
+    """dr to its nearest periodic image, for |dr| < 2.5 L (positions stay within a skin of
+    [0, L) and the skin is below L / 3); cheaper than L * round(dr / L)."""
+    h = 0.5 * L
+    for a in ti.static(range(3)):
+        for _ in ti.static(range(2)):
+            if dr[a] > h:
+                dr[a] -= L
+            elif dr[a] < -h:
+                dr[a] += L
+    return dr
+
+
+@ti.func
+def wrap_cell(x, ncell):
+    if x < 0:
+        x += ncell
+    elif x >= ncell:
+        x -= ncell
+    return x
+
+
+# --------------------------------------------------------------------------- neighbours
+@ti.kernel
+def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L: ti.f64, ncell: ti.i32):
+    """Positions into [0, L) (all clocks equal), reference positions for displacements, and the
+    cell of every sphere counted (first pass of the counting sort)."""
+    for c in count:
+        count[c] = 0
+        fill[c] = 0
+    for i in pos:
+        x = pos[i] - L * ti.floor(pos[i] / L)
+        for a in ti.static(range(3)):
+            if x[a] >= L:
+                x[a] = 0.0
+        pos[i] = x
+        ref[i] = x
+        g = ti.min(ti.cast(ti.floor(x / L * ncell), ti.i32), ncell - 1)
+        c = g[0] + ncell * (g[1] + ncell * g[2])
+        cell[i] = c
+        ti.atomic_add(count[c], 1)
+
+
+@ti.kernel
+def scatter_cells(cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: i32a):
+    """Prefix sum of the counts (serial: one pass over the cells) and the scatter by cell."""
+    ti.loop_config(serialize=True)
+    for c in range(count.shape[0]):
+        if c == 0:
+            start[0] = 0
+        start[c + 1] = start[c] + count[c]
+    for i in cell:
+        c = cell[i]
+        slot = start[c] + ti.atomic_add(fill[c], 1)
+        sorted_ids[slot] = i
+
+
+@ti.kernel
+def build_lists(pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
+                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32):
+    """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3)."""
+    L = par[P_L]
+    cut2 = par[P_CUT2]
+    for q in range(pos.shape[0]):
+        i = sorted_ids[q]  # cell order: neighbouring spheres are read together
+        ri = pos[i]
+        c = cell[i]
+        gx = c % ncell
+        gy = (c // ncell) % ncell
+        gz = c // (ncell * ncell)
+        m = 0
+        for dz in range(-1, 2):
+            z = wrap_cell(gz + dz, ncell)
+            for dy in range(-1, 2):
+                y = wrap_cell(gy + dy, ncell)
+                for dx in range(-1, 2):
+                    cc = wrap_cell(gx + dx, ncell) + ncell * (y + ncell * z)
+                    for s in range(start[cc], start[cc + 1]):
+                        j = sorted_ids[s]
+                        dr = nearest_image(pos[j] - ri, L)
+                        if dr.dot(dr) < cut2 and j != i:
+                            if m < cap:
+                                nbr[i * cap + m] = j
+                            m += 1
+        nn[i] = ti.min(m, cap)
+        if m > cap:
+            ti.atomic_max(lc[L_OVERFLOW], m)
+
+
+@ti.kernel
+def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f64a, dtmp: f64a,
+                       dt: ti.f64, use_path: ti.i32, out: f64a):
+    """out[0], out[1] = the two largest bounds on a sphere's displacement since the last build
+    over the step: |r_i - ref_i| at the step's start plus |v_i| dt (before the step, use_path = 0,
+    which also stores the start displacement) or plus the path actually flown (after it)."""
+    for k in range(1):
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+    for i in pos:
+        d = 0.0
+        if use_path:
+            d = dstart[i] + path[i]
+        else:
+            d0 = (pos[i] - ref[i]).norm()
+            dstart[i] = d0
+            d = d0 + vel[i].norm() * dt
+        dtmp[i] = d
+        ti.atomic_max(out[0], d)
+    for i in pos:
+        d = dtmp[i]
+        if d < out[0]:
+            ti.atomic_max(out[1], d)
+        else:
+            ti.atomic_add(out[2], 1.0)
+    for k in range(1):
+        if out[2] > 1.5:  # the largest value is shared
+            out[1] = out[0]
+
+
+# --------------------------------------------------------------------------- prediction
+@ti.func
+def pair_time(a, b, pos: vec3a, vel: vec3a, clock: f64a, L):
+    """(time, overlap flag) of the next contact of a and b at or after their common clock.
+
+    Computed from the lower index, so both spheres see the same bits. Overlapping and
+    approaching: the common clock (collide at once); overlapping and receding: never. The flag
+    is 1 when the pair overlaps beyond round-off at the common clock (an out-of-order event).
+    """
+    p, q = a, b
+    if b < a:
+        p, q = b, a
+    cp, cq = clock[p], clock[q]
+    t = ti.max(cp, cq)
+    dv = vel[q] - vel[p]
+    dr = (pos[q] + vel[q] * (t - cq)) - (pos[p] + vel[p] * (t - cp))
+    dr = nearest_image(dr, L)
+    bb = dr.dot(dv)
+    c = dr.dot(dr) - 1.0
+    flag = 0
+    if c < -OVERLAP_TOL:
+        flag = 1
+    result = INF
+    if bb < 0.0:
+        if c <= 0.0:
+            result = t
+        else:
+            disc = bb * bb - dv.dot(dv) * c
+            if disc > 0.0:
+                result = t + c / (-bb + ti.sqrt(disc))
+    return result, flag
+
+
+@ti.func
+def earlier(t1, p1, t2, p2):
+    """Lexicographic (time, partner) order, so that ties are broken the same in every run."""
+    return t1 < t2 or (t1 == t2 and p1 < p2)
+
+
+@ti.func
+def predict(i, pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t: f64a, cand_p: i32a,
+            cap, L):
+    """Earliest candidate of i over its whole list; returns the number of overlaps seen."""
+    best_t = INF
+    best_p = NONE
+    viol = 0
+    for m in range(nn[i]):
+        j = nbr[i * cap + m]
+        t, f = pair_time(i, j, pos, vel, clock, L)
+        viol += f
+        if earlier(t, j, best_t, best_p):
+            best_t = t
+            best_p = j
+    cand_t[i] = best_t
+    cand_p[i] = best_p
+    return viol
+
+
+@ti.kernel
+def predict_all(pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t: f64a,
+                cand_p: i32a, lc: i32a, par: f64a, cap: ti.i32):
+    L = par[P_L]
+    for i in pos:
+        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        if v > 0:
+            ti.atomic_add(lc[L_VIOL], v)
+
+
+# --------------------------------------------------------------------------- rounds
+@ti.func
+def select(i, t1, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, cap, exact: ti.template()):
+    """Is the pair (i, p_i) resolvable now (seen from its lower index)?"""
+    ok = False
+    t = cand_t[i]
+    if t < t1:
+        j = cand_p[i]
+        if j > i and cand_p[j] == i:
+            ok = True
+            if ti.static(exact):
+                for m in range(nn[i]):
+                    if cand_t[nbr[i * cap + m]] < t:
+                        ok = False
+                for m in range(nn[j]):
+                    if cand_t[nbr[j * cap + m]] < t:
+                        ok = False
+    return ok
+
+
+@ti.kernel
+def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a,
+               pend: i32a, pend_mark: i32a, pair_i: i32a, lc: i32a, cap: ti.i32, exact: ti.template()):
+    """The pending spheres (candidate before t1) and the first round's pairs."""
+    for k in range(1):
+        lc[L_PEND] = 0
+        lc[L_PAIRS] = 0
+        lc[L_TOUCHED] = 0
+        lc[L_NEXT] = 0
+    for i in cand_t:
+        if cand_t[i] < t1:
+            pend[ti.atomic_add(lc[L_PEND], 1)] = i
+            pend_mark[i] = rid
+    for q in range(lc[L_PEND]):
+        i = pend[q]
+        if select(i, t1, cand_t, cand_p, nbr, nn, cap, exact):
+            pair_i[ti.atomic_add(lc[L_PAIRS], 1)] = i
+
+
+@ti.func
+def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
+            last: f64a, lc: i32a, tot: i64a, energy: f64a, L, e, beta, mu, k, t_c, epoch, scale,
+            rec_i: i32a, rec_j: i32a, rec_t: f64a,
+            rough: ti.template(), friction: ti.template(), tc: ti.template(),
+            orientation: ti.template(), record: ti.template()):
+    """Bring i and j to t and apply the collision rule (granular.collision.resolve), with the TC
+    model on physical time as in edmd. A pair overlapping at t beyond round-off is a late
+    (out-of-order) collision: counted in lc[L_LATE]."""
+    bring_to(i, t, pos, vel, clock, path, spin, quat, orientation)
+    bring_to(j, t, pos, vel, clock, path, spin, quat, orientation)
+    dr = pos[j] - pos[i]
+    dr = nearest_image(dr, L)
+    r2 = dr.dot(dr)
+    if r2 - 1.0 < -OVERLAP_TOL:
+        ti.atomic_add(lc[L_LATE], 1)
+    nrm = dr / ti.sqrt(r2)
+    t_phys = epoch + scale * t
+    elastic = False
+    if ti.static(tc):
+        elastic = (t_phys - last[i] < t_c) or (t_phys - last[j] < t_c)
+        last[i] = t_phys
+        last[j] = t_phys
+    w1 = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+    w2 = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+    if ti.static(rough):
+        w1 = spin[i]
+        w2 = spin[j]
+    dv, dw, de = resolve(nrm, vel[i], vel[j], w1, w2, e, beta, mu, k, elastic, rough, friction)
+    vel[i] = vel[i] + dv
+    vel[j] = vel[j] - dv
+    if ti.static(rough):
+        spin[i] = w1 + dw
+        spin[j] = w2 + dw
+    ti.atomic_add(energy[0], de / (scale * scale))
+    ti.atomic_add(tot[T_COLL], ti.cast(1, ti.i64))
+    if ti.static(record):
+        slot = ti.atomic_add(tot[T_REC], ti.cast(1, ti.i64))
+        if slot < rec_i.shape[0]:
+            rec_i[slot] = ti.min(i, j)
+            rec_j[slot] = ti.max(i, j)
+            rec_t[slot] = t_phys
+
+
+@ti.kernel
+def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p: i32a,
+                  pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
+                  last: f64a, col_mark: i32a, lc: i32a, tot: i64a, energy: f64a, par: f64a,
+                  rec_i: i32a, rec_j: i32a, rec_t: f64a,
+                  rough: ti.template(), friction: ti.template(), tc: ti.template(),
+                  orientation: ti.template(), record: ti.template()):
+    """Resolve the selected pairs, each at its own candidate time (disjoint, so no races)."""
+    L = par[P_L]
+    e, beta, mu, k, t_c = par[P_E], par[P_BETA], par[P_MU], par[P_K], par[P_TC]
+    epoch, scale = par[P_EPOCH], par[P_SCALE]
+    for q in range(lc[L_PAIRS]):
+        i = pair_i[q]
+        j = cand_p[i]
+        pair_j[q] = j
+        collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, e, beta,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record)
+        col_mark[i] = rid
+        col_mark[j] = rid
+
+
+@ti.kernel
+def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, pend_next: i32a,
+              touched: i32a, cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a,
+              nbr: i32a, nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, lc: i32a,
+              par: f64a, cap: ti.i32, exact: ti.template()):
+    """After a round, in one launch: new candidates for the collided spheres (full) and their
+    neighbours (full if their partner collided, else only against the collided spheres), the
+    new pending list, and the next round's pairs."""
+    L = par[P_L]
+    for q in range(2 * lc[L_PAIRS]):
+        i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+        for m in range(nn[i]):
+            kk = nbr[i * cap + m]
+            if col_mark[kk] != rid:
+                if ti.atomic_max(touch_mark[kk], rid) != rid:
+                    touched[ti.atomic_add(lc[L_TOUCHED], 1)] = kk
+    for q in range(2 * lc[L_PAIRS]):
+        i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        if v > 0:
+            ti.atomic_add(lc[L_VIOL], v)
+    for q in range(lc[L_TOUCHED]):
+        kk = touched[q]
+        p = cand_p[kk]
+        v = 0
+        if p != NONE and col_mark[p] == rid:
+            v = predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        else:
+            bt = cand_t[kk]
+            bp = p
+            for m in range(nn[kk]):
+                j = nbr[kk * cap + m]
+                if col_mark[j] == rid:
+                    t, f = pair_time(kk, j, pos, vel, clock, L)
+                    v += f
+                    if earlier(t, j, bt, bp):
+                        bt = t
+                        bp = j
+            cand_t[kk] = bt
+            cand_p[kk] = bp
+        if v > 0:
+            ti.atomic_add(lc[L_VIOL], v)
+    for k in range(1):
+        lc[L_NEXT] = 0
+    for q in range(lc[L_PEND]):
+        i = pend[q]
+        if cand_t[i] < t1:
+            if ti.atomic_max(pend_mark[i], rid) != rid:
+                pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
+    for q in range(lc[L_TOUCHED]):
+        i = touched[q]
+        if cand_t[i] < t1:
+            if ti.atomic_max(pend_mark[i], rid) != rid:
+                pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
+    for k in range(1):
+        lc[L_PEND] = lc[L_NEXT]
+        lc[L_PAIRS] = 0
+        lc[L_TOUCHED] = 0
+        lc[L_ROUNDS] = lc[L_ROUNDS] + 1
+    for q in range(lc[L_PEND]):
+        i = pend_next[q]
+        if select(i, t1, cand_t, cand_p, nbr, nn, cap, exact):
+            pair_i[ti.atomic_add(lc[L_PAIRS], 1)] = i
+
+
+# --------------------------------------------------------------------------- serial repair
+@ti.func
+def schedule(i, tree_t: f64a, tree_id: i32a, cand_t: f64a, leaves):
+    """Sphere i's candidate time into the tournament tree; replay up to the root."""
+    node = leaves + i
+    tree_t[node] = cand_t[i]
+    while node > 1:
+        left = node & ~1
+        winner = left if tree_t[left] <= tree_t[left + 1] else left + 1
+        node >>= 1
+        tree_t[node] = tree_t[winner]
+        tree_id[node] = tree_id[winner]
+
+
+@ti.kernel
+def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, leaves: ti.i32,
+                cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
+                path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, lc: i32a, tot: i64a,
+                energy: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, cap: ti.i32,
+                rough: ti.template(), friction: ti.template(), tc: ti.template(),
+                orientation: ti.template(), record: ti.template()):
+    """The exact repair: the step replayed as serial event-driven MD on the Verlet lists
+    (tournament tree over the candidates). lc[L_NEXT] = 1 if events were left (collapse)."""
+    L = par[P_L]
+    e, beta, mu, k, t_c = par[P_E], par[P_BETA], par[P_MU], par[P_K], par[P_TC]
+    epoch, scale = par[P_EPOCH], par[P_SCALE]
+    n = cand_t.shape[0]
+    for leaf in range(leaves):
+        tree_id[leaves + leaf] = leaf
+        tree_t[leaves + leaf] = INF
+        if leaf < n:
+            tree_t[leaves + leaf] = cand_t[leaf]
+    ti.loop_config(serialize=True)
+    for q in range(leaves - 1):
+        node = leaves - 1 - q
+        winner = 2 * node if tree_t[2 * node] <= tree_t[2 * node + 1] else 2 * node + 1
+        tree_t[node] = tree_t[winner]
+        tree_id[node] = tree_id[winner]
+    lc[L_NEXT] = 0
+    ti.loop_config(serialize=True)
+    for it in range(max_events + 1):
+        i = tree_id[1]
+        t = tree_t[1]
+        if t >= t1:
+            break
+        if it == max_events:
+            lc[L_NEXT] = 1
+            break
+        j = cand_p[i]
+        collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, e, beta,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record)
+        for s in range(2):
+            c = i if s == 0 else j
+            predict(c, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+            schedule(c, tree_t, tree_id, cand_t, leaves)
+        for s in range(2):
+            c = i if s == 0 else j
+            for m in range(nn[c]):
+                kk = nbr[c * cap + m]
+                if kk != i and kk != j:
+                    p = cand_p[kk]
+                    if p == i or p == j:
+                        predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+                    else:
+                        t2, f = pair_time(kk, c, pos, vel, clock, L)
+                        if earlier(t2, c, cand_t[kk], p):
+                            cand_t[kk] = t2
+                            cand_p[kk] = c
+                    schedule(kk, tree_t, tree_id, cand_t, leaves)
+
+
+# --------------------------------------------------------------------------- whole-system passes
+@ti.kernel
+def finish_step(t1: ti.f64, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spin: vec3a,
+                quat: vec4a, orientation: ti.template()):
+    """Everyone to the end of the step."""
+    for i in pos:
+        bring_to(i, t1, pos, vel, clock, path, spin, quat, orientation)
+
+
+@ti.kernel
+def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a, src_last: f64a,
+               src_quat: vec4a, src_t: f64a, src_p: i32a, src_tot: i64a, src_energy: f64a,
+               dst_pos: vec3a, dst_vel: vec3a, dst_spin: vec3a, dst_clock: f64a, dst_last: f64a,
+               dst_quat: vec4a, dst_t: f64a, dst_p: i32a, dst_tot: i64a, dst_energy: f64a,
+               rough: ti.template(), tc: ti.template(), orientation: ti.template()):
+    """The checkpoint (state, candidates, totals) copied one way or the other."""
+    for i in src_pos:
+        dst_pos[i] = src_pos[i]
+        dst_vel[i] = src_vel[i]
+        dst_clock[i] = src_clock[i]
+        dst_t[i] = src_t[i]
+        dst_p[i] = src_p[i]
+        if ti.static(rough):
+            dst_spin[i] = src_spin[i]
+        if ti.static(tc):
+            dst_last[i] = src_last[i]
+        if ti.static(orientation):
+            dst_quat[i] = src_quat[i]
+    for k in range(1):
+        dst_tot[0] = src_tot[0]
+        dst_tot[1] = src_tot[1]
+        dst_energy[0] = src_energy[0]
+
+
+@ti.kernel
+def zero_path(path: f64a):
+    for i in path:
+        path[i] = 0.0
+
+
+@ti.kernel
+def scale_velocities(factor: ti.f64, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template()):
+    """Multiply every velocity and spin by factor; clocks restart at 0 (all equal before)."""
+    for i in vel:
+        vel[i] = vel[i] * factor
+        clock[i] = 0.0
+        if ti.static(rough):
+            spin[i] = spin[i] * factor
+
+
+@ti.kernel
+def min_gap(pos: vec3a, nbr: i32a, nn: i32a, par: f64a, cap: ti.i32, out: f64a):
+    """out[0] = min over listed pairs of (distance - 1), all clocks equal."""
+    L = par[P_L]
+    for k in range(1):
+        out[0] = INF
+    for i in pos:
+        g = INF
+        for m in range(nn[i]):
+            dr = pos[nbr[i * cap + m]] - pos[i]
+            dr = nearest_image(dr, L)
+            g = ti.min(g, dr.norm() - 1.0)
+        ti.atomic_min(out[0], g)
+
+
+# --------------------------------------------------------------------------- the engine
+class SteppedEngine(Engine):
+    """Parallel time-stepped engine (see the module docstring).
+
+    ``settings`` is the scene's ``[engine]`` section (rule, step_fraction, skin, precision);
+    ``resolution``, ``step_fraction`` and ``skin`` override it (tests, benchmarks).
+    ``record=True`` keeps every collision (pair, physical time) for tests, see
+    :meth:`collision_record`. More than ``max_rounds`` rounds in one step is taken for
+    inelastic collapse.
+
+    ``advance(until_collisions=c)`` stops at the end of the step in which the c-th collision
+    happens (so usually a few collisions later); ``until_time`` is met exactly (the last step
+    is cut there).
+    """
+
+    name = "stepped"
+
+    def __init__(self, *args, settings=None, resolution: str | None = None,
+                 step_fraction: float | None = None, skin: float | None = None,
+                 record: bool = False, record_capacity: int = 1_000_000, max_rounds: int = 100_000,
+                 **kwargs):
+        super().__init__(*args, **kwargs)
+        get = lambda name, default: getattr(settings, name, default) if settings is not None else default
+        precision = get("precision", "f64")
+        if precision != "f64":
+            raise ValueError("engine.precision = 'f32' is not implemented for engine.kind = 'stepped' "
+                             "yet; use engine.precision = 'f64'")
+        self.resolution = resolution or get("rule", "exact")
+        if self.resolution not in ("exact", "mutual"):
+            raise ValueError(f"engine.rule = {self.resolution!r}: expected 'exact' or 'mutual'")
+        self.exact = self.resolution == "exact"
+        self.step_fraction = step_fraction or get("step_fraction", 0.25)
+        self.fixed_skin = skin if skin is not None else get("skin", None)
+        self.max_rounds = max_rounds
+        self.record = record
+
+        st = self.state
+        n, L = st.n, st.box_length
+        self.phi = n * math.pi / (6 * L ** 3)
+        self.max_skin = L / 3.0 - 1.0 - 1e-9  # at least 3 cells of edge 1 + skin
+        if self.max_skin <= 0.0:
+            raise ValueError(f"box edge {L:.3g} too small for the stepped engine (needs > 3 diameters)")
+
+        def arr(dtype, size, value=0):
+            a = ti.ndarray(dtype, shape=max(1, size))
+            a.fill(value)
+            return a
+
+        def vec(size, value=0.0):
+            a = ti.Vector.ndarray(3, ti.f64, shape=max(1, size))
+            a.fill(value)
+            return a
+
+        r = self.rule
+        self.orientation = st.orientation is not None
+        self.quat = st.orientation if self.orientation else ti.Vector.ndarray(4, ti.f64, shape=1)
+        self.last = arr(ti.f64, n if r.tc else 1, -INF)  # physical time of the last collision
+        self.cand_t, self.cand_p = arr(ti.f64, n, INF), arr(ti.i32, n, NONE)
+        self.path, self.dstart, self.dtmp = arr(ti.f64, n), arr(ti.f64, n), arr(ti.f64, n)
+        self.ref = vec(n)
+        self.cell, self.sorted_ids = arr(ti.i32, n), arr(ti.i32, n)
+        self.col_mark, self.touch_mark, self.pend_mark = (arr(ti.i32, n, -1) for _ in range(3))
+        self.pend, self.pend_next, self.touched = arr(ti.i32, n), arr(ti.i32, n), arr(ti.i32, n)
+        self.pair_i, self.pair_j = arr(ti.i32, n // 2 + 1), arr(ti.i32, n // 2 + 1)
+        self.lc = arr(ti.i32, 8)
+        self.tot = arr(ti.i64, 2)
+        self.energy = arr(ti.f64, 1)
+        self.bound = arr(ti.f64, 3)
+        self.gap = arr(ti.f64, 1)
+        self.par = ti.ndarray(ti.f64, shape=9)
+        self.nn = arr(ti.i32, n)
+        self.cap = 0
+        self.nbr = None
+        self.ncell = 0
+        self.skin = 0.0
+        # the checkpoint
+        self.ck = dict(pos=vec(n), vel=vec(n), spin=vec(n if r.rough else 1), clock=arr(ti.f64, n),
+                       last=arr(ti.f64, n if r.tc else 1),
+                       quat=ti.Vector.ndarray(4, ti.f64, shape=n if self.orientation else 1),
+                       cand_t=arr(ti.f64, n), cand_p=arr(ti.i32, n), tot=arr(ti.i64, 2),
+                       energy=arr(ti.f64, 1))
+        self.leaves = 1 << max(1, (n - 1).bit_length())
+        self.tree_t, self.tree_id = arr(ti.f64, 2 * self.leaves, INF), arr(ti.i32, 2 * self.leaves)
+        cap_rec = record_capacity if record else 1
+        self.rec_i, self.rec_j, self.rec_t = arr(ti.i32, cap_rec), arr(ti.i32, cap_rec), arr(ti.f64, cap_rec)
+
+        self._epoch = st.time_offset
+        self._now = 0.0
+        self._rid = 0
+        self.stats = dict(steps=0, rounds=0, parallel_collisions=0, rebuilds=0, violations=0,
+                          late_collisions=0, repairs=0, deadlocks=0, redone_steps=0,
+                          serial_collisions=0)
+        self._largest_overlap = 0.0
+        st.clock.fill(0.0)
+        self._write_par()
+        self._dt = self._step_length()
+        self._rebuild(self._dt)
+        self._check_overlap()
+
+    # ------------------------------------------------------------------ helpers
+    def _write_par(self) -> None:
+        st = self.state
+        cut = 1.0 + self.skin
+        values = [st.box_length, self.normal_restitution, self.tangential_restitution, self.friction,
+                  st.inertia_factor, self.tc, self._epoch, st.velocity_scale, cut * cut]
+        self.par.from_numpy(np.array(values, dtype=np.float64))
+
+    def _step_length(self) -> float:
+        """Internal step length: step_fraction Enskog mean free times at the current T."""
+        t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
+        if not t_internal > 0.0:
+            return INF
+        return self.step_fraction * theory.mean_free_time(self.phi, t_internal)
+
+    def _auto_skin(self, dt: float) -> float:
+        """Verlet skin: the scene's, or twice the distance a fast sphere (4 thermal speeds)
+        flies in a step, kept between 0.1 and what the box allows."""
+        if self.fixed_skin is not None:
+            return min(self.fixed_skin, self.max_skin)
+        t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
+        s = 2.0 * 4.0 * math.sqrt(max(t_internal, 0.0)) * (dt if math.isfinite(dt) else 0.0)
+        return min(max(s, 0.1), self.max_skin)
+
+    def _rebuild(self, dt: float) -> None:
+        """Verlet lists from a cell list (counting sort), then candidates for everyone."""
+        st = self.state
+        self.skin = self._auto_skin(dt)
+        self._write_par()
+        L = st.box_length
+        ncell = max(3, int(math.floor(L / (1.0 + self.skin))))
+        if ncell != self.ncell:
+            self.ncell = ncell
+            self.count = ti.ndarray(ti.i32, shape=ncell ** 3)
+            self.fill = ti.ndarray(ti.i32, shape=ncell ** 3)
+            self.start = ti.ndarray(ti.i32, shape=ncell ** 3 + 1)
+        wrap_and_bin(st.position, self.ref, self.cell, self.count, self.fill, L, ncell)
+        scatter_cells(self.cell, self.count, self.start, self.fill, self.sorted_ids)
+        if self.cap == 0:
+            expected = 4.0 / 3.0 * math.pi * (1.0 + self.skin) ** 3 * 6 * self.phi / math.pi
+            self._set_cap(int(2 * expected * theory.contact_value(self.phi) + 8))
+        while True:
+            self.lc.fill(0)
+            build_lists(st.position, self.cell, self.start, self.sorted_ids, self.nbr, self.nn,
+                        self.lc, self.par, ncell, self.cap)
+            need = int(self.lc.to_numpy()[L_OVERFLOW])
+            if need <= self.cap:
+                break
+            self._set_cap(int(need * 1.5) + 4)
+        self.stats["rebuilds"] += 1
+        self.dstart.fill(0.0)
+        self.lc.fill(0)
+        predict_all(st.position, st.velocity, st.clock, self.nbr, self.nn, self.cand_t, self.cand_p,
+                    self.lc, self.par, self.cap)
+
+    def _set_cap(self, cap: int) -> None:
+        self.cap = cap
+        self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
+
+    def _copy(self, forward: bool) -> None:
+        st, ck, r = self.state, self.ck, self.rule
+        live = (st.position, st.velocity, st.spin, st.clock, self.last, self.quat, self.cand_t,
+                self.cand_p, self.tot, self.energy)
+        saved = tuple(ck[k] for k in ("pos", "vel", "spin", "clock", "last", "quat", "cand_t",
+                                      "cand_p", "tot", "energy"))
+        src, dst = (live, saved) if forward else (saved, live)
+        copy_state(*src, *dst, r.rough, r.tc, self.orientation)
+
+    def _bound(self, dt: float, use_path: bool) -> float:
+        st = self.state
+        displacement_bound(st.position, st.velocity, self.ref, self.dstart, self.path, self.dtmp,
+                           dt if math.isfinite(dt) else 0.0, int(use_path), self.bound)
+        b = self.bound.to_numpy()
+        return float(b[0] + b[1])
+
+    def _parallel_rounds(self, t1: float) -> str:
+        """Rounds until no candidate lies before t1: 'ok', 'overlap' or 'deadlock'."""
+        st, r = self.state, self.rule
+        self._rid += 1
+        start_step(t1, self._rid, self.cand_t, self.cand_p, self.nbr, self.nn, self.pend,
+                   self.pend_mark, self.pair_i, self.lc, self.cap, self.exact)
+        pend, pend_next = self.pend, self.pend_next
+        rounds = 0
+        while True:
+            c = self.lc.to_numpy()
+            if self.exact and (c[L_VIOL] > 0 or c[L_LATE] > 0):
+                return "overlap"
+            if c[L_PAIRS] == 0:
+                return "ok" if c[L_PEND] == 0 else "deadlock"
+            rounds += 1
+            if rounds > self.max_rounds:
+                raise CollapseError(
+                    f"inelastic collapse at t = {self.time:.6g}: more than {self.max_rounds} rounds "
+                    f"in one step; switch on the TC model ([collision] tc = ...) to go on")
+            self.stats["parallel_collisions"] += int(c[L_PAIRS])
+            self.stats["rounds"] += 1
+            self._rid += 1
+            rid = self._rid
+            resolve_pairs(rid, self.pair_i, self.pair_j, self.cand_t, self.cand_p, st.position,
+                          st.velocity, st.spin, st.clock, self.path, self.quat, self.last,
+                          self.col_mark, self.lc, self.tot, self.energy, self.par,
+                          self.rec_i, self.rec_j, self.rec_t,
+                          r.rough, r.friction, r.tc, self.orientation, self.record)
+            repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next, self.touched,
+                      self.cand_t, self.cand_p, st.position, st.velocity, st.clock, self.nbr, self.nn,
+                      self.col_mark, self.touch_mark, self.pend_mark, self.lc, self.par, self.cap,
+                      self.exact)
+            pend, pend_next = pend_next, pend
+            self.pend, self.pend_next = pend, pend_next
+
+    def _serial(self, t1: float) -> None:
+        st, r = self.state, self.rule
+        before = int(self.tot.to_numpy()[T_COLL])
+        serial_step(t1, 2**31 - 2, self.tree_t, self.tree_id, self.leaves, self.cand_t, self.cand_p,
+                    st.position, st.velocity, st.spin, st.clock, self.path, self.quat, self.last,
+                    self.nbr, self.nn, self.lc, self.tot, self.energy, self.par,
+                    self.rec_i, self.rec_j, self.rec_t, self.cap,
+                    r.rough, r.friction, r.tc, self.orientation, self.record)
+        self.stats["serial_collisions"] += int(self.tot.to_numpy()[T_COLL]) - before
+        if self.lc.to_numpy()[L_NEXT]:
+            raise CollapseError(f"inelastic collapse at t = {self.time:.6g} in a serial repair")
+
+    def _step(self, t1: float) -> float:
+        """One step from self._now towards t1 (see the module docstring); returns where it
+        ended: t1, or earlier when even fresh lists cannot hold the fastest spheres that long."""
+        st = self.state
+        dt = t1 - self._now
+        fresh = False
+        if self._bound(dt, use_path=False) > self.skin:
+            self._rebuild(dt)
+            fresh = True
+            while self._bound(dt, use_path=False) > self.skin:
+                dt *= 0.5
+            t1 = self._now + dt
+        self._copy(forward=True)
+        while True:
+            self.lc.fill(0)
+            zero_path(self.path)
+            status = self._parallel_rounds(t1)
+            c = self.lc.to_numpy()
+            if status != "ok" and (self.exact or status == "deadlock"):
+                # restore and replay serially: the exact repair
+                self.stats["repairs" if status == "overlap" else "deadlocks"] += 1
+                self._copy(forward=False)
+                self.lc.fill(0)
+                zero_path(self.path)
+                self._serial(t1)
+            else:
+                self.stats["violations"] += int(c[L_VIOL])
+                self.stats["late_collisions"] += int(c[L_LATE])
+            finish_step(t1, st.position, st.velocity, st.clock, self.path, st.spin, self.quat,
+                        self.orientation)
+            if self._bound(dt, use_path=True) <= self.skin:
+                break
+            # a sphere flew further than the lists allow: redo the step with fresh lists
+            self.stats["redone_steps"] += 1
+            self._copy(forward=False)
+            if fresh:  # collisions sped spheres up beyond fresh lists: a shorter step
+                dt *= 0.5
+                t1 = self._now + dt
+            else:
+                self._rebuild(dt)
+                self._copy(forward=True)
+                fresh = True
+        self.stats["steps"] += 1
+        self._now = t1
+        return t1
+
+    def _check_overlap(self) -> None:
+        st = self.state
+        min_gap(st.position, self.nbr, self.nn, self.par, self.cap, self.gap)
+        g = float(self.gap.to_numpy()[0])
+        self._largest_overlap = max(0.0, -g) if math.isfinite(g) else 0.0
+
+    # ------------------------------------------------------------------ interface
+    @property
+    def time(self) -> float:
+        return self._epoch + self.state.velocity_scale * self._now
+
+    @property
+    def energy_lost(self) -> float:
+        return float(self.energy.to_numpy()[0])
+
+    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
+        st = self.state
+        t_stop = (until_time - self._epoch) / st.velocity_scale
+        while self.collisions < until_collisions and self._now < t_stop:
+            if self.stats["steps"] % 16 == 0:
+                self._dt = self._step_length()
+            t1 = min(self._now + self._dt, t_stop)
+            if not math.isfinite(t1):
+                break  # nothing moves and no time limit
+            self._step(t1)
+            self.collisions = int(self.tot.to_numpy()[T_COLL])
+        self._check_overlap()
+        if self.needs_rescale():
+            self._rescale()
+
+    def _rescale(self) -> None:
+        """Scale every velocity and spin by f = sqrt(T_ref / T_internal) and restart the internal
+        clock at zero: physical time and energies stay exact (physics.md point 2)."""
+        st = self.state
+        factor = math.sqrt(self.reference_temperature / (self.temperatures()[0] * st.velocity_scale ** 2))
+        self._epoch = self.time
+        self._now = 0.0
+        st.time_offset = self._epoch
+        st.velocity_scale *= factor
+        scale_velocities(factor, st.velocity, st.spin, st.clock, self.rule.rough)
+        self._write_par()
+        self._dt = self._step_length()
+        self._rebuild(self._dt)
+
+    def collision_record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(i, j, physical time) of every collision so far, i < j, in time order (record=True)."""
+        if not self.record:
+            raise RuntimeError("SteppedEngine(record=True) keeps the collision record")
+        m = int(self.tot.to_numpy()[T_REC])
+        if m > self.rec_i.shape[0]:
+            raise RuntimeError(f"collision record overflow: {m} > record_capacity")
+        i, j, t = (a.to_numpy()[:m] for a in (self.rec_i, self.rec_j, self.rec_t))
+        order = np.lexsort((j, i, t))
+        return i[order], j[order], t[order]
+
+    def counters(self) -> dict:
+        s = self.stats
+        return {"rule": self.resolution, "steps": s["steps"], "rounds": s["rounds"],
+                "collisions": self.collisions,
+                "collisions_per_round": s["parallel_collisions"] / s["rounds"] if s["rounds"] else 0.0,
+                "list_rebuilds": s["rebuilds"], "violations": s["violations"] + s["late_collisions"],
+                "overlaps_seen": s["violations"], "late_collisions": s["late_collisions"],
+                "repairs": s["repairs"], "deadlocks": s["deadlocks"], "redone_steps": s["redone_steps"],
+                "serial_collisions": s["serial_collisions"], "largest_overlap": self._largest_overlap,
+                "skin": self.skin, "neighbour_capacity": self.cap,
+                "step_length": self._dt * self.state.velocity_scale,
+                "velocity_scale": self.state.velocity_scale}

@@ -1,0 +1,151 @@
+"""The energy log: every observable of the run as H5MD time series in ``/observables``.
+
+Layout (``step`` = cumulative collisions, int64; ``time`` = physical time, f64; one ``step`` and
+one ``time`` dataset shared by every series, as hard links)::
+
+    /h5md                      version = [1, 1]; author/name; creator/{name, version}
+    /parameters                scene_toml, overrides, seed, engine, backend, version, resolved
+                               (JSON), one subgroup per scene section, extra parameters
+    /observables/<name>/{step, time, value}
+        collisions_per_particle, kinetic_energy_translational, kinetic_energy_rotational,
+        temperature_translational, temperature_rotational, temperature_ratio (= R / T),
+        total_momentum (value shape (frames, 3)), energy_lost, non_finite
+    /observables/engine/<counter>/{step, time, value}   each numeric engine counter
+
+Every value is f64. A series first seen late (an engine counter) is NaN before it; one missing
+at a point is NaN there. The file is flushed after each point, so a killed run keeps every
+point logged before the kill (see :mod:`.h5md`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from time import sleep
+from pathlib import Path
+
+import numpy as np
+
+from ..triggers import Trigger
+from .base import Observer
+from .h5md import (RESERVED_PARAMETERS, Clock, H5MDFile, TimeSeries, attr_value, iter_series,
+                   open_for_reading)
+
+SKIPPED = ("time", "collisions")
+
+
+def _open(path: Path | H5MDFile, scene, extra_parameters: dict | None) -> H5MDFile:
+    """Attach to a shared :class:`H5MDFile`, or create one at ``path``."""
+    if isinstance(path, H5MDFile):
+        h5 = path.acquire()
+        if extra_parameters:
+            _add_extra(h5, extra_parameters)
+        return h5
+    return H5MDFile(path, scene, extra_parameters).acquire()
+
+
+def _add_extra(h5: H5MDFile, extra_parameters: dict) -> None:
+    p = h5.group("parameters")
+    for key, value in extra_parameters.items():
+        if key in RESERVED_PARAMETERS:
+            raise ValueError(f"extra parameter {key!r} clashes with a /parameters entry")
+        p.attrs[key] = attr_value(value)
+
+
+def log_row(sim) -> tuple[int, float, dict[str, np.ndarray]]:
+    """(step, time, {series name: value}) at the current observation point."""
+    obs = sim.observables()
+    values: dict[str, np.ndarray] = {}
+    for key, value in obs.items():
+        if key not in SKIPPED:
+            values[key] = np.asarray(value, dtype=np.float64)
+    t, r = float(obs["temperature_translational"]), float(obs["temperature_rotational"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        values["temperature_ratio"] = np.float64(r) / np.float64(t) if t != 0 else np.float64(math.nan)
+    for key, value in sim.engine.counters().items():
+        if isinstance(value, numbers.Real | np.number):
+            values[f"engine/{key}"] = np.asarray(value, dtype=np.float64)
+    return int(obs["collisions"]), float(obs["time"]), values
+
+
+class EnergyLog(Observer):
+    """Appends one row of every observable to ``/observables`` at each firing of ``trigger``.
+
+    ``path`` is a file to create (with ``/h5md`` and ``/parameters``) or an open, shared
+    :class:`H5MDFile` (whose ``/parameters`` are already written; ``extra_parameters`` are then
+    added to it)."""
+
+    def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger,
+                 extra_parameters: dict | None = None):
+        self.scene = scene
+        self.trigger = trigger
+        self.h5: H5MDFile | None = _open(path, scene, extra_parameters)
+        self.path = self.h5.path
+        self.clock: Clock | None = None
+        self.series: dict[str, TimeSeries] = {}
+        self.points = 0
+
+    def _series(self, name: str, shape: tuple[int, ...]) -> TimeSeries:
+        ts = self.series.get(name)
+        if ts is None:
+            group = self.h5.group(f"observables/{name}")
+            ts = TimeSeries(group, shape, clock=self.clock)
+            self.clock = ts.clock
+            self.series[name] = ts
+        elif ts.shape != shape:
+            raise ValueError(f"observable {name!r} changed shape from {ts.shape} to {shape}")
+        return ts
+
+    def observe(self, sim) -> None:
+        if self.h5 is None or self.h5.closed:
+            raise ValueError(f"energy log {self.path} is closed")
+        step, time, values = log_row(sim)
+        for name, value in values.items():  # create new series before the clock moves on
+            self._series(name, value.shape)
+        self.clock.append(step, time)
+        for name, ts in self.series.items():
+            if name in values:
+                ts.append_value(values[name])
+            else:
+                ts.append_value(math.nan)
+        self.points += 1
+        self.h5.flush()
+
+    def close(self) -> None:
+        h5, self.h5 = self.h5, None
+        if h5 is not None:
+            h5.release()
+
+
+def read_energy_log(path: Path | str, attempts: int = 5) -> dict[str, np.ndarray]:
+    """``time``, ``collisions`` (the steps) and every observable, keyed by its name under
+    ``/observables`` (``engine/<counter>`` for engine counters), cut to the rows complete in all.
+
+    Works on a file a run is still writing; such a read can catch a write half done, so it is
+    tried ``attempts`` times before the error is raised."""
+    for attempt in range(attempts):
+        try:
+            return _read_energy_log(path)
+        except FileNotFoundError:
+            raise
+        except (OSError, KeyError):
+            if attempt == attempts - 1:
+                raise
+            sleep(0.05)
+    raise AssertionError("unreachable")
+
+
+def _read_energy_log(path: Path | str) -> dict[str, np.ndarray]:
+    with open_for_reading(path) as f:
+        if "observables" not in f:
+            return {"time": np.zeros(0), "collisions": np.zeros(0, dtype=np.int64)}
+        series = {name: group for name, group in iter_series(f["observables"])}
+        if not series:
+            return {"time": np.zeros(0), "collisions": np.zeros(0, dtype=np.int64)}
+        first = next(iter(series.values()))
+        step, time = first["step"][()], first["time"][()]
+        values = {name: group["value"][()] for name, group in series.items()}
+    n = min([len(step), len(time), *(len(v) for v in values.values())])
+    out = {"time": time[:n], "collisions": step[:n]}
+    out.update({name: v[:n] for name, v in values.items()})
+    return out

@@ -1,0 +1,102 @@
+"""Particle snapshots as H5MD ``/particles/all`` (readable by MDAnalysis, VMD's H5MD plugin, ...).
+
+Layout (physical units; ``step`` = cumulative collisions, int64, and ``time`` = physical time,
+f64, one pair of datasets shared by every element as hard links)::
+
+    /particles/all/position/{step, time, value}          value (frames, N, 3), wrapped into [0, L)
+    /particles/all/velocity/{step, time, value}          value (frames, N, 3)
+    /particles/all/angular_velocity/{step, time, value}  value (frames, N, 3)
+    /particles/all/orientation/{step, time, value}       value (frames, N, 4), quaternions w-x-y-z,
+                                                         only when the state carries orientations
+    /particles/all/box          attrs dimension = 3, boundary = ["periodic"] * 3
+    /particles/all/box/edges/{step, time, value}         value (frames, 3)
+
+Particle values are chunked one frame per chunk; the file is flushed after each frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..triggers import Trigger
+from .base import Observer
+from .h5md import H5MDFile, TimeSeries, _STR
+
+GROUP = "all"
+
+
+def _numpy(array) -> np.ndarray:
+    return np.asarray(array.to_numpy() if hasattr(array, "to_numpy") else array, dtype=np.float64)
+
+
+def wrap(position: np.ndarray, box_length: float) -> np.ndarray:
+    """Positions in [0, L), also for round-off (np.mod(-1e-18, L) == L)."""
+    p = np.mod(position, box_length)
+    return np.where(p >= box_length, p - box_length, p)
+
+
+class Snapshots(Observer):
+    """Appends a frame of positions, velocities, spins (and orientations) at each firing.
+
+    ``path`` is a file to create (with ``/h5md`` and ``/parameters``) or an open, shared
+    :class:`H5MDFile`. ``n`` is the number of particles; the datasets exist from the start."""
+
+    def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger, n: int):
+        self.scene = scene
+        self.trigger = trigger
+        self.n = int(n)
+        self.h5: H5MDFile | None = path.acquire() if isinstance(path, H5MDFile) else \
+            H5MDFile(path, scene).acquire()
+        self.path = self.h5.path
+        self.frames = 0
+        try:
+            g = self.h5.group(f"particles/{GROUP}")
+            box = g.create_group("box")
+            box.attrs["dimension"] = np.int32(3)
+            box.attrs["boundary"] = np.array(["periodic"] * 3, dtype=_STR)
+            shape = (self.n, 3)
+            self.position = TimeSeries(g.create_group("position"), shape, per_frame=True)
+            clock = self.clock = self.position.clock
+            self.velocity = TimeSeries(g.create_group("velocity"), shape, clock=clock, per_frame=True)
+            self.angular_velocity = TimeSeries(g.create_group("angular_velocity"), shape, clock=clock,
+                                               per_frame=True)
+            self.edges = TimeSeries(box.create_group("edges"), (3,), clock=clock)
+            self.orientation: TimeSeries | None = None
+            self._group = g
+            self.h5.flush()
+        except BaseException:
+            self.close()
+            raise
+
+    def observe(self, sim) -> None:
+        if self.h5 is None or self.h5.closed:
+            raise ValueError(f"snapshots {self.path} are closed")
+        state = sim.state
+        if state.n != self.n:
+            raise ValueError(f"snapshots were made for {self.n} particles, the state has {state.n}")
+        obs = sim.observables()
+        L = float(state.box_length)
+        position = wrap(_numpy(state.wrapped_position()), L)
+        velocity = _numpy(state.physical_velocity())
+        spin = _numpy(state.physical_spin())
+        quat = getattr(state, "orientation", None)
+        quat = None if quat is None else _numpy(quat)
+        if quat is not None and self.orientation is None:
+            self.orientation = TimeSeries(self._group.create_group("orientation"), (self.n, 4),
+                                          clock=self.clock, per_frame=True)
+        self.clock.append(int(obs["collisions"]), float(obs["time"]))
+        self.position.append_value(position)
+        self.velocity.append_value(velocity)
+        self.angular_velocity.append_value(spin)
+        self.edges.append_value(np.full(3, L))
+        if self.orientation is not None:
+            self.orientation.append_value(np.nan if quat is None else quat)
+        self.frames += 1
+        self.h5.flush()
+
+    def close(self) -> None:
+        h5, self.h5 = self.h5, None
+        if h5 is not None:
+            h5.release()

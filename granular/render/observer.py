@@ -1,0 +1,115 @@
+"""The frames observer: renders the state on the ``[render]`` schedule into a movie and stills.
+
+Imported only when a scene has a ``[render]`` section (``scene.render`` is not None), so that
+scenes without frames never compile the render kernels.
+
+Outputs under ``out_dir``: ``movie.mp4`` (fragmented, written as the run goes), ``frames/``
+(every ``still_every``-th movie frame as PNG), ``stills/`` (PNGs at ``still_times``) and
+``final.png`` (the last state).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from .. import theory
+from ..observers.base import Observer
+from ..triggers import AnyOf, AtTimes, EveryCollisions, LogSpacedTime, Trigger
+from .caption import FrameInfo, compose, rgb
+from .movie import MovieWriter
+from .renderer import Renderer
+from .settings import RenderSettings
+
+
+def scene_title(scene) -> str:
+    s, c = scene.system, scene.collision
+    return (f"{scene.name}:  N = {s.n},  \u03c6 = {s.packing_fraction:g},  e = {c.normal_restitution:g},  "
+            f"\u03b2 = {c.tangential_restitution:g},  k = {s.inertia_factor:g}")
+
+
+def movie_trigger(settings: RenderSettings, scene) -> Trigger:
+    """Log-spaced in time (first frame after t = 0 at ``first_time`` initial mean free times) or
+    every so many collisions per particle."""
+    if settings.schedule == "collisions":
+        return EveryCollisions(settings.every_collisions_per_particle)
+    tau = theory.mean_free_time(scene.system.packing_fraction, scene.initial.temperature_translational)
+    return LogSpacedTime(settings.first_time * tau, settings.frames_per_decade)
+
+
+class FrameObserver(Observer):
+    """Renders a frame when its movie schedule fires and a still at each of ``still_times``."""
+
+    def __init__(self, scene, settings: RenderSettings, out_dir: Path):
+        self.scene = scene
+        self.settings = settings
+        self.out_dir = Path(out_dir)
+        self.movie_part = movie_trigger(settings, scene)
+        self.still_part = AtTimes(tuple(settings.still_times)) if settings.still_times else None
+        self.trigger = AnyOf((self.movie_part,) + ((self.still_part,) if self.still_part else ()))
+        self.title = scene_title(scene)
+        self.renderer: Renderer | None = None
+        self.movie: MovieWriter | None = None
+        self.frames = 0
+        self.history: list[tuple[float, float, float]] = []
+        self.last: np.ndarray | None = None
+
+    def _info(self, sim) -> FrameInfo:
+        obs = sim.observables()
+        return FrameInfo(time=obs["time"], collisions_per_particle=obs["collisions_per_particle"],
+                         temperature_translational=obs["temperature_translational"],
+                         temperature_rotational=obs["temperature_rotational"],
+                         ratio_theory=sim.ratio_theory, title=self.title, history=self.history)
+
+    def observe(self, sim) -> None:
+        state = sim.state
+        if self.renderer is None:
+            self.renderer = Renderer(self.settings, state.n, state.box_length)
+        now, s = sim.engine.time, sim.engine.collisions_per_particle
+        movie_due = self.movie_part.due(now, s)
+        still_due = self.still_part is not None and self.still_part.due(now, s)
+        forced = not (movie_due or still_due)  # the simulation's first and last look
+        info = self._info(sim)
+        self.history.append((info.time, info.temperature_translational, info.temperature_rotational))
+        frame = compose(self.renderer.render(state, self.frames), self.settings, info)
+        self.last = frame
+        if movie_due or forced:
+            self._movie_frame(frame)
+        if still_due:
+            self._png(frame, self.out_dir / "stills" / f"still_t{info.time:.6g}.png")
+
+    def _movie_frame(self, frame: np.ndarray) -> None:
+        s = self.settings
+        if s.movie:
+            if self.movie is None:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                self.movie = MovieWriter(self.out_dir / "movie.mp4", s.width, s.height, fps=s.fps, crf=s.crf,
+                                         keyframe_every=s.keyframe_every)
+            self.movie.write(frame)
+        if s.still_every and self.frames % s.still_every == 0:
+            self._png(frame, self.out_dir / "frames" / f"frame_{self.frames:06d}.png")
+        self.frames += 1
+
+    @staticmethod
+    def _png(frame: np.ndarray, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(rgb(frame)).save(path)
+
+    def close(self) -> None:
+        try:
+            if self.last is not None:
+                self._png(self.last, self.out_dir / "final.png")
+        finally:
+            if self.movie is not None:
+                self.movie.close()
+                self.movie = None
+
+
+def make_render_observers(scene, out_dir: Path) -> list[Observer]:
+    """The observers a scene's ``[render]`` asks for (none when it has none)."""
+    if getattr(scene, "render", None) is None:
+        return []
+    return [FrameObserver(scene, scene.render, Path(out_dir))]

@@ -1,0 +1,53 @@
+"""The initial state: no overlaps up to phi = 0.5, exact temperatures, zero momentum,
+reproducible from the seed."""
+
+import numpy as np
+import pytest
+
+from granular.initial import lattice_positions, make_initial_state, maxwellian
+from granular.theory import box_length
+
+from conftest import make_scene
+
+
+def min_distance(pos, L):
+    d = pos[:, None, :] - pos[None, :, :]
+    d -= L * np.round(d / L)
+    r = np.linalg.norm(d, axis=-1)
+    np.fill_diagonal(r, np.inf)
+    return r.min()
+
+
+@pytest.mark.parametrize("phi", [0.01, 0.1, 0.3, 0.5])
+def test_lattice_start_has_no_overlaps(phi):
+    n = 500
+    pos = lattice_positions(n, phi, np.random.default_rng(0))
+    L = box_length(n, phi)
+    assert pos.shape == (n, 3) and pos.min() >= 0 and pos.max() < L
+    assert min_distance(pos, L) > 1.0
+
+
+def test_maxwellian_exact_temperature_and_zero_momentum():
+    v = maxwellian(1000, 2.5, np.random.default_rng(1))
+    assert np.sum(v * v) / 3000 == pytest.approx(2.5, rel=1e-14)
+    np.testing.assert_allclose(v.sum(axis=0), 0.0, atol=1e-11)
+
+
+@pytest.mark.parametrize("phi", [0.1, 0.5])
+def test_melted_state(phi):
+    scene = make_scene(n=400, phi=phi, T=2.0, R=0.5, k=0.4)
+    st = make_initial_state(scene)
+    pos, v, w = st.wrapped_position(), st.velocity.to_numpy(), st.spin.to_numpy()
+    assert min_distance(pos, st.box_length) > 1.0 - 1e-9
+    assert np.sum(v * v) / (3 * 400) == pytest.approx(2.0, rel=1e-13)
+    assert 0.1 * np.sum(w * w) / (3 * 400) == pytest.approx(0.5, rel=1e-13)
+    np.testing.assert_allclose(v.sum(axis=0), 0.0, atol=1e-11)
+
+
+def test_same_seed_same_state_bit_for_bit():
+    a = make_initial_state(make_scene(seed=3))
+    b = make_initial_state(make_scene(seed=3))
+    c = make_initial_state(make_scene(seed=4))
+    assert np.array_equal(a.position.to_numpy(), b.position.to_numpy())
+    assert np.array_equal(a.spin.to_numpy(), b.spin.to_numpy())
+    assert not np.array_equal(a.position.to_numpy(), c.position.to_numpy())

@@ -1,0 +1,331 @@
+"""The renderer: pictures of hand-made states, movies that decode (also after a kill), scenes
+without frames that compile nothing, and [render] errors that name the field."""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from granular.render import colour
+from granular.render.camera import make_camera
+from granular.render.settings import RenderSettings
+from granular.scene import SceneError, load_scene_text
+
+ROOT = Path(__file__).resolve().parent.parent
+
+BASE_SCENE = """
+[system]
+n = 200
+packing_fraction = 0.05
+[collision]
+normal_restitution = 0.9
+tangential_restitution = 0.0
+[initial]
+temperature_translational = 1.0
+temperature_rotational = 1.0
+[run]
+until_collisions_per_particle = 10
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def taichi_runtime():
+    if ti.lang.impl.get_runtime().prog is None:
+        ti.init(arch=ti.cpu, default_fp=ti.f64, offline_cache=True)
+
+
+def make_state(positions, spins, box, orientation=False):
+    from granular.state import State
+
+    positions = np.asarray(positions, dtype=float)
+    return State.from_numpy(positions, np.zeros_like(positions), np.asarray(spins, dtype=float), box, 0.4,
+                            orientation=orientation)
+
+
+def render(settings, state):
+    from granular.render.renderer import Renderer
+
+    r = Renderer(settings, state.n, state.box_length)
+    return r.render(state)[..., :3], r
+
+
+SMALL = dict(width=160, height=120, depth_cue=0.0, box_outline=False, caption=False, legend=False,
+             inset_plot=False)
+
+
+def pixel(image, xy):
+    x, y = (int(v) for v in np.floor(xy))
+    return image[y, x].astype(float) / 255
+
+
+def test_spin_along_z_has_the_legend_hue():
+    L = 6.0
+    s = RenderSettings(**SMALL)
+    img, r = render(s, make_state([[3.0, 3.0, 3.0]], [[0.0, 0.0, 2.0]], L))
+    centre = r.camera.project(np.array([3.0, 3.0, 3.0]))
+    seen = colour.hue(pixel(img, centre))
+    # the legend wheel: up on the wheel is a spin axis pointing up on the screen (z is up)
+    wheel = colour.colour_wheel(64)
+    legend = colour.hue(wheel[4, 32, :3] / 255)
+    expected = colour.hue(colour.spin_direction_rgb(np.array([0.0, 1.0, 0.0]), 1.0, 1.0))
+    assert abs(legend - expected) < 0.02
+    assert abs(seen - legend) < 0.02, (seen, legend)
+    assert abs(expected - 0.25) < 1e-3  # a quarter turn from red (right) = chartreuse
+
+
+def test_nearer_sphere_hides_farther():
+    L = 10.0
+    s = RenderSettings(**SMALL)
+    cam = make_camera(s, L)
+    target = np.array([5.0, 5.0, 5.0])
+    towards_eye = (cam.eye - target) / np.linalg.norm(cam.eye - target)
+    near, far = target + 2.0 * towards_eye, target - 2.0 * towards_eye
+    right_spin, up_spin = 2 * cam.right, 2 * cam.up     # hues 0 (red) and 1/4
+    for front_spin, back_spin in ((right_spin, up_spin), (up_spin, right_spin)):
+        img, r = render(s, make_state([far, near], [back_spin, front_spin], L))
+        seen = colour.hue(pixel(img, r.camera.project(near)))
+        want = colour.hue(colour.spin_direction_rgb(np.array([front_spin @ cam.right, front_spin @ cam.up, 0.0]),
+                                                    1.0, 1.0))
+        assert min(abs(seen - want), 1 - abs(seen - want)) < 0.02, (seen, want)
+
+
+def test_sphere_straddling_a_face_appears_on_both_sides():
+    L = 8.0
+    s = RenderSettings(**SMALL, projection="orthographic", elevation=90.0, azimuth=-90.0, view_height=1.3)
+    p = np.array([0.2, 4.0, 4.0])  # crosses the face x = 0
+    img, r = render(s, make_state([p], [[0.0, 0.0, 1.0]], L))
+    background = pixel(img, (2, 60))
+    left = r.camera.project(p)
+    right = r.camera.project(p + [L, 0.0, 0.0])
+    assert right[0] - left[0] > 80  # x runs to the right on screen (L = 92 pixels)
+    for xy in (left, right):
+        assert np.abs(pixel(img, xy) - background).sum() > 0.3, xy
+    # the image is a sphere of diameter 1: beyond its rim at x = L + 0.7 there is nothing
+    assert np.abs(pixel(img, r.camera.project(p + [L + 0.6, 0, 0])) - background).sum() < 0.05
+
+
+def test_same_picture_twice():
+    rng = np.random.default_rng(5)
+    L, n = 12.0, 300
+    pos, spin = rng.random((n, 3)) * L, rng.normal(size=(n, 3))
+    for kind in ("spin_direction", "spin_view", "density"):
+        s = RenderSettings(width=200, height=120, colouring=kind, orbit_degrees=30.0)
+        a, r = render(s, make_state(pos, spin, L))
+        b = r.render(make_state(pos, spin, L))[..., :3]
+        c, _ = render(s, make_state(pos, spin, L))
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+        assert a.std() > 5  # something is drawn
+
+
+def test_frame_with_caption_and_legend_is_even_sized_rgbx():
+    from granular.render.caption import FrameInfo, compose
+
+    s = RenderSettings(width=320, height=180)
+    img, r = render(s, make_state([[3.0, 3.0, 3.0], [1.0, 2.0, 5.0]], [[0, 0, 1.0], [1.0, 0, 0]], 6.0))
+    info = FrameInfo(1.5, 3.0, 0.5, 0.3, 0.5738, title="test",
+                     history=[(0.1, 1.0, 1.0), (1.0, 0.7, 0.45), (1.5, 0.5, 0.3)])
+    frame = compose(r.render(make_state([[3.0, 3.0, 3.0], [1.0, 2.0, 5.0]], [[0, 0, 1.0], [1.0, 0, 0]], 6.0)),
+                    s, info)
+    assert frame.shape == (180, 320, 4) and frame.dtype == np.uint8
+    assert (frame[:20, :100, :3] > 200).any()  # caption text
+
+
+# --------------------------------------------------------------------------- movies
+
+
+def test_movie_decodes_with_the_asked_frames_size_and_codec(tmp_path):
+    import imageio.v2 as iio
+
+    from granular.render.movie import MovieWriter
+
+    path = tmp_path / "m.mp4"
+    with MovieWriter(path, 64, 48, fps=12, keyframe_every=4) as movie:
+        for i in range(12):
+            frame = np.zeros((48, 64, 4), np.uint8)
+            frame[..., 0] = 20 * i
+            movie.write(frame)
+    reader = iio.get_reader(path)
+    meta = reader.get_meta_data()
+    assert reader.count_frames() == 12
+    assert meta["size"] == (64, 48)
+    assert meta["codec"] == "h264"
+    assert meta["pix_fmt"].startswith("yuv420p")
+    assert abs(meta["fps"] - 12) < 1e-6
+    with pytest.raises(ValueError):
+        MovieWriter(tmp_path / "odd.mp4", 63, 48)
+
+
+WRITER = """
+import sys, time
+import numpy as np
+sys.path.insert(0, {root!r})
+from granular.render.movie import MovieWriter
+w = MovieWriter({path!r}, 64, 48, fps=10, keyframe_every=5)
+print("ffmpeg", w.proc.pid, flush=True)
+for i in range(10000):
+    f = np.zeros((48, 64, 4), np.uint8)
+    f[..., 1] = (5 * i) % 256
+    w.write(f)
+    print("frame", i, flush=True)
+    time.sleep(0.005)
+"""
+
+
+def test_movie_killed_half_way_still_decodes(tmp_path):
+    """SIGKILL the writer *and* its ffmpeg: the complete fragments still play."""
+    import imageio.v2 as iio
+
+    path = tmp_path / "killed.mp4"
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER.format(root=str(ROOT), path=str(path)))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    ffmpeg = int(proc.stdout.readline().split()[1])
+    for line in proc.stdout:
+        if line.startswith("frame 40"):
+            break
+    os.killpg(proc.pid, signal.SIGKILL)
+    os.kill(ffmpeg, signal.SIGKILL)
+    proc.wait()
+    time.sleep(0.1)
+    reader = iio.get_reader(path)
+    frames = reader.count_frames()
+    assert 15 <= frames <= 41, frames
+    assert reader.get_meta_data()["size"] == (64, 48)
+    assert reader.get_data(frames - 1).shape == (48, 64, 3)
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+def test_scene_without_render_compiles_no_render_kernel():
+    framed_text = BASE_SCENE + "[render]\nwidth = 320\n"
+    code = textwrap.dedent(f"""
+        import json, sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from granular.scene import load_scene_text
+        plain = load_scene_text({BASE_SCENE!r}, "plain")
+        framed = load_scene_text({framed_text!r}, "framed")
+        print(json.dumps(dict(render=plain.render is None, width=framed.render.width,
+                              modules=sorted(m for m in sys.modules
+                                             if m.startswith("granular.render") or m == "taichi"))))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["render"] and result["width"] == 320
+    assert result["modules"] == ["granular.render", "granular.render.settings"]
+
+
+def test_make_render_observers_is_empty_without_render(tmp_path):
+    from granular.render.observer import make_render_observers
+
+    assert make_render_observers(load_scene_text(BASE_SCENE, "plain"), tmp_path) == []
+
+
+@pytest.mark.parametrize("line, field", [
+    ("width = 641", "render.width"),
+    ("height = 8", "render.height"),
+    ('colouring = "rainbow"', "render.colouring"),
+    ("fps = 0", "render.fps"),
+    ('slab_axis = "w"', "render.slab_axis"),
+    ("camera_target = [0.5, 0.5]", "render.camera_target"),
+    ("depth_cue = 2.0", "render.depth_cue"),
+    ("still_times = [1.0, -2.0]", "render.still_times"),
+    ("colour = 3", "'colour'"),
+])
+def test_bad_render_values_name_the_field(line, field):
+    with pytest.raises(SceneError, match=field.replace(".", r"\.")):
+        load_scene_text(BASE_SCENE + "[render]\n" + line + "\n", "bad")
+
+
+# --------------------------------------------------------------------------- observer, rerender
+
+
+class _Engine:
+    time = 0.0
+    collisions_per_particle = 0.0
+
+
+class _Sim:
+    def __init__(self, scene, state):
+        self.scene, self.state, self.engine = scene, state, _Engine()
+        self.ratio_theory = 0.5738
+
+    def observables(self):
+        t = self.engine.time
+        return dict(time=t, collisions_per_particle=self.engine.collisions_per_particle,
+                    temperature_translational=1 / (1 + t) ** 2, temperature_rotational=0.6 / (1 + t) ** 2)
+
+
+def test_observer_writes_movie_stills_and_final_frame(tmp_path):
+    import imageio.v2 as iio
+
+    from granular.render.observer import make_render_observers
+
+    scene = load_scene_text(BASE_SCENE + textwrap.dedent("""
+        [render]
+        width = 96
+        height = 64
+        schedule = "collisions"
+        every_collisions_per_particle = 0.5
+        still_times = [0.25]
+        still_every = 2
+        """), "obs")
+    rng = np.random.default_rng(2)
+    L = scene.system.box_length
+    sim = _Sim(scene, make_state(rng.random((200, 3)) * L, rng.normal(size=(200, 3)), L))
+    (obs,) = make_render_observers(scene, tmp_path)
+    for k in range(11):
+        sim.engine.time, sim.engine.collisions_per_particle = 0.1 * k, 0.25 * k
+        if obs.trigger.due(sim.engine.time, sim.engine.collisions_per_particle):
+            obs.observe(sim)
+            obs.trigger.passed(sim.engine.time, sim.engine.collisions_per_particle)
+    obs.observe(sim)  # the simulation's last look (forced)
+    obs.close()
+    assert iio.get_reader(tmp_path / "movie.mp4").count_frames() == 7  # s = 0, 0.5, ..., 2.5 + final
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [
+        "frame_000000.png", "frame_000002.png", "frame_000004.png", "frame_000006.png"]
+    assert len(list((tmp_path / "stills").iterdir())) == 1
+    assert (tmp_path / "final.png").is_file()
+
+
+def test_rerender_from_h5md(tmp_path):
+    import h5py
+    import imageio.v2 as iio
+
+    from granular.render import rerender
+
+    rng = np.random.default_rng(3)
+    scene_text = BASE_SCENE + "[render]\nwidth = 128\nheight = 72\n"
+    L = load_scene_text(scene_text, "x").system.box_length
+    path = tmp_path / "snap.h5"
+    with h5py.File(path, "w") as f:
+        f.create_group("parameters").attrs["scene_toml"] = scene_text
+        g = f.create_group("particles/all")
+        for name in ("position", "velocity", "angular_velocity"):
+            data = rng.random((3, 200, 3)) * (L if name == "position" else 1.0)
+            g.create_dataset(f"{name}/value", data=data)
+            g.create_dataset(f"{name}/time", data=[0.0, 1.0, 2.0])
+            g.create_dataset(f"{name}/step", data=[0, 10, 20])
+        g.create_dataset("box/edges/value", data=np.full((3, 3), L))
+        f.create_dataset("observables/collisions_per_particle/time", data=[0.0, 1.0, 2.0])
+        f.create_dataset("observables/collisions_per_particle/value", data=[0.0, 2.0, 4.0])
+    parser = argparse.ArgumentParser()
+    rerender.add_arguments(parser)
+    args = parser.parse_args([str(path), "--out", str(tmp_path / "out"), "--stills", "--movie",
+                              "--set", "render.colouring=spin_magnitude", "--width", "96", "--height", "54"])
+    assert rerender.run(args) == 0
+    assert len(list((tmp_path / "out").glob("snapshot_*.png"))) == 3
+    reader = iio.get_reader(tmp_path / "out" / "movie.mp4")
+    assert reader.count_frames() == 3 and reader.get_meta_data()["size"] == (96, 54)
+    bad = parser.parse_args([str(path), "--set", "render.colouring=nope"])
+    assert rerender.run(bad) == 2

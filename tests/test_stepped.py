@@ -1,0 +1,227 @@
+"""The stepped engine against the exact serial edmd: the same collisions in the same order
+(exact rule, smooth and rough, also through the serial repair), no overlaps, conservation
+laws, cooling curves, and the mutual rule's violations counted and growing with the step."""
+
+import math
+
+import numpy as np
+import pytest
+
+from granular import theory
+from granular.collision import RuleFlags
+from granular.scene import load_scene_text
+from granular.state import State
+
+
+@pytest.fixture(scope="module", autouse=True)
+def taichi_cpu():
+    from granular.run import init_taichi
+    init_taichi("cpu")
+
+
+def scene_text(n, phi, e, beta, seed=1, rule="exact", step_fraction=0.25):
+    return f"""
+[system]
+n = {n}
+packing_fraction = {phi}
+seed = {seed}
+[collision]
+normal_restitution = {e}
+tangential_restitution = {beta}
+[initial]
+temperature_translational = 1.0
+temperature_rotational = {0.0 if beta == -1.0 else 1.0}
+[run]
+until_collisions_per_particle = 3
+[engine]
+kind = "stepped"
+rule = "{rule}"
+step_fraction = {step_fraction}
+"""
+
+
+def start(n=300, phi=0.1, e=0.9, beta=0.0, seed=1, rule="exact", step_fraction=0.25):
+    """A scene and a factory of identical States (copies of one initial state)."""
+    from granular.initial import make_initial_state
+
+    scene = load_scene_text(scene_text(n, phi, e, beta, seed, rule, step_fraction), "t")
+    s0 = make_initial_state(scene)
+    arrays = [a.to_numpy() for a in (s0.position, s0.velocity, s0.spin)]
+    return scene, lambda: State.from_numpy(*arrays, s0.box_length, s0.inertia_factor)
+
+
+def engine_args(scene):
+    c = scene.collision
+    return dict(rule=RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None),
+                normal_restitution=c.normal_restitution, tangential_restitution=c.tangential_restitution,
+                friction=c.friction, tc=c.tc)
+
+
+def stepped(scene, state, **options):
+    from granular.engines.stepped import SteppedEngine
+    return SteppedEngine(state=state, settings=scene.engine, **engine_args(scene), **options)
+
+
+def edmd(scene, state):
+    from granular.engines.edmd import EventDrivenEngine
+    return EventDrivenEngine(state=state, **engine_args(scene))
+
+
+def edmd_sequence(scene, state, count):
+    """(i, j, t) of edmd's first ``count`` collisions, found one by one from velocity changes."""
+    eng = edmd(scene, state)
+    v = state.velocity.to_numpy()
+    out = []
+    for k in range(1, count + 1):
+        eng.advance(until_collisions=k)
+        v_new = eng.state.velocity.to_numpy()
+        changed = np.nonzero(np.any(v_new != v, axis=1))[0]
+        assert len(changed) == 2, changed
+        out.append((int(changed[0]), int(changed[1]), eng.time))
+        v = v_new
+    return out
+
+
+def per_particle(events, n):
+    seq = [[] for _ in range(n)]
+    for i, j, t in events:
+        seq[i].append((j, t))
+        seq[j].append((i, t))
+    return seq
+
+
+def assert_same_sequence(reference, record, n):
+    """Same partners in the same order for every sphere, times to 1e-9, over the reference's
+    collisions (the stepped record runs to the end of its last step, so it may be longer)."""
+    t_last = reference[-1][2]
+    i, j, t = record
+    mine = [(a, b, c) for a, b, c in zip(i, j, t) if c <= t_last + 1e-9]
+    assert len(mine) == len(reference)
+    for ref_seq, my_seq in zip(per_particle(reference, n), per_particle(mine, n)):
+        assert [p for p, _ in ref_seq] == [p for p, _ in my_seq]
+        assert np.allclose([x for _, x in ref_seq], [x for _, x in my_seq], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("beta", [-1.0, 0.0])
+def test_exact_rule_reproduces_edmd_sequence(beta):
+    n = 300
+    scene, fresh = start(n=n, beta=beta, seed=3)
+    count = 3 * n // 2  # three collisions per particle
+    reference = edmd_sequence(scene, fresh(), count)
+    eng = stepped(scene, fresh(), record=True)
+    eng.advance(until_collisions=count)
+    assert eng.collisions >= count
+    assert_same_sequence(reference, eng.collision_record(), n)
+    c = eng.counters()
+    assert c["repairs"] == 0 and c["violations"] == 0
+    assert c["rounds"] > 0 and c["collisions_per_round"] > 1.0
+
+
+def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
+    """Every step declared out of order: the whole run goes through restore + serial replay."""
+    from granular.engines.stepped import SteppedEngine
+
+    n = 200
+    scene, fresh = start(n=n, beta=0.0, seed=4)
+    count = 2 * n // 2
+    reference = edmd_sequence(scene, fresh(), count)
+    original = SteppedEngine._parallel_rounds
+
+    def always_overlap(self, t1):
+        original(self, t1)
+        return "overlap"
+
+    monkeypatch.setattr(SteppedEngine, "_parallel_rounds", always_overlap)
+    eng = stepped(scene, fresh(), record=True)
+    eng.advance(until_collisions=count)
+    assert eng.counters()["repairs"] == eng.counters()["steps"]
+    assert_same_sequence(reference, eng.collision_record(), n)
+
+
+def test_long_steps_stay_exact():
+    """Steps of two mean free times: many rounds per step, still edmd's sequence."""
+    n = 300
+    scene, fresh = start(n=n, beta=0.0, seed=5, step_fraction=2.0)
+    count = 3 * n // 2
+    reference = edmd_sequence(scene, fresh(), count)
+    eng = stepped(scene, fresh(), record=True)
+    eng.advance(until_collisions=count)
+    assert_same_sequence(reference, eng.collision_record(), n)
+
+
+def test_until_time_is_exact_and_state_matches_edmd():
+    scene, fresh = start(n=300, beta=0.5, seed=6)
+    a, b = stepped(scene, fresh()), edmd(scene, fresh())
+    t_end = 5 * theory.mean_free_time(0.1, 1.0)
+    a.advance(until_time=t_end)
+    b.advance(until_time=t_end)
+    assert a.time == pytest.approx(t_end, rel=1e-14)
+    assert a.collisions == b.collisions
+    L = a.state.box_length
+    d = a.state.wrapped_position() - b.state.wrapped_position()
+    d -= L * np.round(d / L)
+    assert np.abs(d).max() < 1e-8
+    assert np.abs(a.state.velocity.to_numpy() - b.state.velocity.to_numpy()).max() < 1e-8
+    assert np.abs(a.state.spin.to_numpy() - b.state.spin.to_numpy()).max() < 1e-8
+
+
+def test_no_overlap_and_conservation():
+    scene, fresh = start(n=400, e=0.8, beta=0.3, seed=7)
+    eng = stepped(scene, fresh())
+    obs0 = eng.observables()
+    e0 = obs0["kinetic_energy_translational"] + obs0["kinetic_energy_rotational"]
+    for k in range(1, 6):
+        eng.advance(until_collisions=k * 400)
+        obs = eng.observables()
+        assert eng.counters()["largest_overlap"] < 1e-9
+        assert np.abs(obs["total_momentum"] - obs0["total_momentum"]).max() < 1e-12
+        e_now = obs["kinetic_energy_translational"] + obs["kinetic_energy_rotational"]
+        assert abs(e_now + eng.energy_lost - e0) / e0 < 1e-10
+    assert eng.energy_lost > 0.1 * e0
+
+
+def cooling_curve(eng, n, points):
+    out = []
+    for s in points:
+        eng.advance(until_collisions=math.ceil(s * n / 2))
+        T, R = eng.temperatures()
+        out.append((eng.collisions_per_particle, T, R))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rule", ["exact", "mutual"])
+def test_cooling_agrees_with_edmd(rule):
+    """T and R vs collisions per particle, divided by the theory at the measured s (the two
+    engines stop at slightly different s), agree within the seeds' combined error bars."""
+    n, points = 300, (1.0, 2.0, 3.0, 4.0)
+    ratios = {"edmd": [], "stepped": []}
+    for seed in (11, 12, 13):
+        scene, fresh = start(n=n, e=0.9, beta=0.0, seed=seed, rule=rule)
+        for name, eng in (("edmd", edmd(scene, fresh())), ("stepped", stepped(scene, fresh()))):
+            curve = cooling_curve(eng, n, points)
+            T_th, R_th = theory.temperatures_vs_collisions(curve[:, 0], 0.9, 0.0, 0.4, 1.0, 1.0)
+            ratios[name].append(np.concatenate([curve[:, 1] / T_th, curve[:, 2] / R_th]))
+    a, b = np.array(ratios["edmd"]), np.array(ratios["stepped"])
+    err = np.sqrt(a.std(axis=0, ddof=1) ** 2 / 3 + b.std(axis=0, ddof=1) ** 2 / 3)
+    assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) <= 3 * err + 1e-3)
+
+
+def test_mutual_counts_violations_growing_with_step():
+    n = 500
+    found = {}
+    for fraction in (0.1, 2.0):
+        scene, fresh = start(n=n, e=0.9, beta=0.0, seed=21, rule="mutual", step_fraction=fraction)
+        eng = stepped(scene, fresh())
+        eng.advance(until_collisions=4 * n)
+        c = eng.counters()
+        assert c["rule"] == "mutual" and c["repairs"] == 0
+        found[fraction] = c["violations"] / eng.collisions
+    assert found[2.0] > 0
+    assert found[2.0] > found[0.1]
+
+
+def test_f32_is_an_honest_error():
+    scene = load_scene_text(scene_text(300, 0.1, 0.9, 0.0) + 'precision = "f32"\n', "t")
+    _, fresh = start()
+    with pytest.raises(ValueError, match="engine.precision"):
+        stepped(scene, fresh())
