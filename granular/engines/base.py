@@ -55,14 +55,11 @@ class Engine(abc.ABC):
         self.tc = 0.0 if tc is None else tc
         self.rescale_factor = rescale_factor
         self.collisions = 0
+        self._epoch = state.time_offset  # physical time at internal time 0
+        self._now = 0.0  # internal time of the synchronised state
         self.reference_temperature = self.temperatures()[0] or 1.0
 
     # -- the interface -------------------------------------------------------------
-    @property
-    @abc.abstractmethod
-    def time(self) -> float:
-        """Physical time of the synchronised state."""
-
     @abc.abstractmethod
     def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
         """Run until physical time ``until_time`` or ``until_collisions`` collisions in all."""
@@ -112,6 +109,24 @@ class Engine(abc.ABC):
             "energy_lost": self.energy_lost,
             "non_finite": int(s[5]),
         }
+
+    @property
+    def time(self) -> float:
+        """Physical time of the synchronised state: epoch + velocity_scale * internal time."""
+        return self._epoch + self.state.velocity_scale * self._now
+
+    def _begin_rescale(self) -> float:
+        """The shared half of a rescale (physics.md point 2): f = sqrt(T_ref / T_internal);
+        the physical time so far becomes the new epoch, the internal clock restarts at 0 and
+        ``velocity_scale`` grows by f. The engine then multiplies its velocities and spins by f
+        and re-predicts. Physical time and energies stay exact. Returns f."""
+        st = self.state
+        factor = math.sqrt(self.reference_temperature / (self.temperatures()[0] * st.velocity_scale ** 2))
+        self._epoch = self.time
+        self._now = 0.0
+        st.time_offset = self._epoch
+        st.velocity_scale *= factor
+        return factor
 
     def needs_rescale(self) -> bool:
         """True when the internal temperature fell below reference / rescale_factor."""

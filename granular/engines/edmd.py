@@ -509,8 +509,6 @@ class EventDrivenEngine(Engine):
         self.energy_lost_array = arr(ti.f64, 1, 0.0)
         self.quat = st.orientation if st.orientation is not None else ti.Vector.ndarray(4, ti.f64, shape=1)
         self.box = ti.ndarray(ti.f64, shape=11)
-        self._epoch = st.time_offset
-        self._now = 0.0
         self._energy_lost = 0.0
         self._write_box()
         load(st.position, st.velocity, self.kin, self.info, self.head, self.box)
@@ -552,10 +550,6 @@ class EventDrivenEngine(Engine):
 
     # ------------------------------------------------------------------ interface
     @property
-    def time(self) -> float:
-        return self._epoch + self.state.velocity_scale * self._now
-
-    @property
     def energy_lost(self) -> float:
         return self._energy_lost
 
@@ -580,16 +574,10 @@ class EventDrivenEngine(Engine):
             self._rescale()
 
     def _rescale(self) -> None:
-        """Scale every velocity and spin by f = sqrt(T_ref / T_internal) and restart the internal
-        clock at zero: physical time and energies stay exact (physics.md point 2)."""
-        st = self.state
-        factor = math.sqrt(self.reference_temperature / (self.temperatures()[0] * st.velocity_scale ** 2))
-        self._epoch = self.time
-        self._now = 0.0
-        st.time_offset = self._epoch
-        st.velocity_scale *= factor
+        """Rescale (see Engine._begin_rescale) and re-predict every sphere."""
+        factor = self._begin_rescale()
         self.window_start.fill(-INF)
-        scale_velocities(factor, self.kin, st.spin)
+        scale_velocities(factor, self.kin, self.state.spin)
         self._write_box()
         self._export()
         self._predict_all()

@@ -651,8 +651,6 @@ class SteppedEngine(Engine):
         cap_rec = record_capacity if record else 1
         self.rec_i, self.rec_j, self.rec_t = arr(ti.i32, cap_rec), arr(ti.i32, cap_rec), arr(ti.f64, cap_rec)
 
-        self._epoch = st.time_offset
-        self._now = 0.0
         self._rid = 0
         self.stats = dict(steps=0, rounds=0, parallel_collisions=0, rebuilds=0, violations=0,
                           late_collisions=0, repairs=0, deadlocks=0, redone_steps=0,
@@ -840,10 +838,6 @@ class SteppedEngine(Engine):
 
     # ------------------------------------------------------------------ interface
     @property
-    def time(self) -> float:
-        return self._epoch + self.state.velocity_scale * self._now
-
-    @property
     def energy_lost(self) -> float:
         return float(self.energy.to_numpy()[0])
 
@@ -863,14 +857,9 @@ class SteppedEngine(Engine):
             self._rescale()
 
     def _rescale(self) -> None:
-        """Scale every velocity and spin by f = sqrt(T_ref / T_internal) and restart the internal
-        clock at zero: physical time and energies stay exact (physics.md point 2)."""
+        """Rescale (see Engine._begin_rescale), then rebuild the lists and re-predict."""
         st = self.state
-        factor = math.sqrt(self.reference_temperature / (self.temperatures()[0] * st.velocity_scale ** 2))
-        self._epoch = self.time
-        self._now = 0.0
-        st.time_offset = self._epoch
-        st.velocity_scale *= factor
+        factor = self._begin_rescale()
         scale_velocities(factor, st.velocity, st.spin, st.clock, self.rule.rough)
         self._write_par()
         self._dt = self._step_length()
