@@ -37,12 +37,6 @@ until_collisions_per_particle = 10
 """
 
 
-@pytest.fixture(scope="module", autouse=True)
-def taichi_runtime():
-    if ti.lang.impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, default_fp=ti.f64, offline_cache=True)
-
-
 def make_state(positions, spins, box, orientation=False):
     from granular.state import State
 

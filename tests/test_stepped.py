@@ -8,63 +8,31 @@ import numpy as np
 import pytest
 
 from granular import theory
-from granular.collision import RuleFlags
-from granular.scene import load_scene_text
+from granular.engines import make_engine
+from granular.initial import make_initial_state
+from granular.scene import SceneError
 from granular.state import State
 
-
-@pytest.fixture(scope="module", autouse=True)
-def taichi_cpu():
-    from granular.run import init_taichi
-    init_taichi("cpu")
+from conftest import make_scene
 
 
-def scene_text(n, phi, e, beta, seed=1, rule="exact", step_fraction=0.25):
-    return f"""
-[system]
-n = {n}
-packing_fraction = {phi}
-seed = {seed}
-[collision]
-normal_restitution = {e}
-tangential_restitution = {beta}
-[initial]
-temperature_translational = 1.0
-temperature_rotational = {0.0 if beta == -1.0 else 1.0}
-[run]
-until_collisions_per_particle = 3
-[engine]
-kind = "stepped"
-rule = "{rule}"
-step_fraction = {step_fraction}
-"""
-
-
-def start(n=300, phi=0.1, e=0.9, beta=0.0, seed=1, rule="exact", step_fraction=0.25):
+def start(n=300, phi=0.1, e=0.9, beta=0.0, seed=1, rule="exact", step_fraction=0.25, extra=""):
     """A scene and a factory of identical States (copies of one initial state)."""
-    from granular.initial import make_initial_state
-
-    scene = load_scene_text(scene_text(n, phi, e, beta, seed, rule, step_fraction), "t")
+    scene = make_scene(n=n, phi=phi, e=e, beta=beta, seed=seed, R=0.0 if beta == -1.0 else 1.0,
+                       until="until_collisions_per_particle = 3", extra=extra,
+                       overrides=["engine.kind=stepped", f"engine.rule={rule}",
+                                  f"engine.step_fraction={step_fraction}"])
     s0 = make_initial_state(scene)
     arrays = [a.to_numpy() for a in (s0.position, s0.velocity, s0.spin)]
     return scene, lambda: State.from_numpy(*arrays, s0.box_length, s0.inertia_factor)
 
 
-def engine_args(scene):
-    c = scene.collision
-    return dict(rule=RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None),
-                normal_restitution=c.normal_restitution, tangential_restitution=c.tangential_restitution,
-                friction=c.friction, tc=c.tc)
-
-
 def stepped(scene, state, **options):
-    from granular.engines.stepped import SteppedEngine
-    return SteppedEngine(state=state, settings=scene.engine, **engine_args(scene), **options)
+    return make_engine("stepped", state, scene, **options)
 
 
 def edmd(scene, state):
-    from granular.engines.edmd import EventDrivenEngine
-    return EventDrivenEngine(state=state, **engine_args(scene))
+    return make_engine("edmd", state, scene)
 
 
 def edmd_sequence(scene, state, count):
@@ -221,7 +189,5 @@ def test_mutual_counts_violations_growing_with_step():
 
 
 def test_f32_is_an_honest_error():
-    scene = load_scene_text(scene_text(300, 0.1, 0.9, 0.0) + 'precision = "f32"\n', "t")
-    _, fresh = start()
-    with pytest.raises(ValueError, match="engine.precision"):
-        stepped(scene, fresh())
+    with pytest.raises(SceneError, match="engine.precision = 'f32' is not available yet"):
+        make_scene(overrides=["engine.kind=stepped", "engine.precision=f32"])

@@ -4,7 +4,7 @@ with other camera or colour settings than the run had.
 The scene comes from ``/parameters`` (attribute ``scene_toml``); its ``[render]`` table (or the
 defaults) is overridden by ``--set render.key=value`` and the size options. Values in the file
 are physical; T and R of each frame are computed from its velocities and spins, collisions per
-particle are read from ``/observables/collisions_per_particle`` when the file has it.
+particle are read from ``/observables/`` of the file, or else of the run's ``log.h5`` beside it.
 """
 
 from __future__ import annotations
@@ -95,13 +95,15 @@ def run(args) -> int:
         scene_toml = _text(f["parameters"].attrs.get("scene_toml", "")) if "parameters" in f else ""
         try:
             other = [o for o in args.set if not o.strip().startswith("render.")]
-            scene = load_scene_text(scene_toml, path.stem, other) if scene_toml else None
+            name = _text(f["parameters"].attrs.get("scene_name", path.stem)) if "parameters" in f else path.stem
+            scene = load_scene_text(scene_toml, name, other) if scene_toml else None
             settings = settings_from(scene_toml, args.set, args.width, args.height, args.fps)
         except SceneError as err:
             print(f"granular render: {err}", file=sys.stderr)
             return 2
         pos = f["particles/all/position"]
         times = np.asarray(pos["time"][()], dtype=float)
+        steps = np.asarray(pos["step"][()], dtype=float)  # cumulative collisions
         count = len(times)
         chosen = range(count)
         if args.frames:
@@ -121,6 +123,14 @@ def run(args) -> int:
         cpp = _observable(f, "collisions_per_particle")
         obs_T = _observable(f, "temperature_translational")
         obs_R = _observable(f, "temperature_rotational")
+        sibling_log = path.with_name("log.h5")
+        if obs_T is None and sibling_log.is_file():  # the run's energy log, beside its snapshots
+            from ..observers.energy_log import read_energy_log
+
+            log = read_energy_log(sibling_log)
+            cpp = log["time"], log["collisions_per_particle"]
+            obs_T = log["time"], log["temperature_translational"]
+            obs_R = log["time"], log["temperature_rotational"]
 
         k = scene.system.inertia_factor if scene else 0.4
         ratio = (theory.asymptotic_ratio(scene.collision.normal_restitution,
@@ -154,7 +164,7 @@ def run(args) -> int:
                     history = list(zip(obs_T[0][keep], obs_T[1][keep], np.interp(obs_T[0][keep], *obs_R)))
                 else:
                     history.append((t, T, R))
-                s = float(np.interp(t, *cpp)) if cpp is not None else float("nan")
+                s = float(np.interp(t, *cpp)) if cpp is not None else 2.0 * steps[index] / len(r)
                 info = FrameInfo(t, s, T, R, ratio, title=scene_title(scene) if scene else path.stem,
                                  history=history)
                 frame = compose(renderer.render(state, index), settings, info)
