@@ -7,11 +7,14 @@ collision stored for i with partner j is valid only while j's counter equals the
 seen at prediction. Particle states are delayed (each carries its own clock).
 
 Memory layout, chosen by measurement (a prediction is bound by cache misses, one per array
-touched): each sphere's data sit in three records, ``kin`` (position, velocity, clock and
-the next sphere of its cell list: 64 bytes, one cache line), ``info`` (cell coordinates,
-crossing direction, collision partner, partner's counter seen, own counter, previous
-sphere of the cell list) and ``times`` (predicted collision and crossing). The cells are
-doubly linked lists. The engine copies the particles back into the shared :class:`State`
+touched): each sphere's data sit in three records, ``kin`` (position, velocity, clock, and
+one ``link`` slot holding bit for bit the next sphere of its cell list and its own collision
+counter: 64 bytes, one cache line), ``info`` (cell coordinates, crossing direction,
+collision partner, partner's counter seen) and ``times`` (predicted collision and
+crossing). A cell walk thus reads one record per candidate, counter included. The cells
+are singly linked lists (a cell holds a sphere or two, so unlinking walks from the head).
+A scan gathers the heads of its cells first, without branches, and walks only the
+non-empty ones. The engine copies the particles back into the shared :class:`State`
 whenever it stops (``export``), so observers see ordinary arrays.
 
 Read top to bottom in the order things happen: free flight, cells, prediction, the tree,
@@ -48,8 +51,8 @@ INF = math.inf
 NONE = -1  # end of a cell list / no partner
 
 # Fields of the per-sphere records kin (f64), info (i32) and times (f64).
-K_CLOCK, K_NEXT = 6, 7
-I_CROSS_DIR, I_PARTNER, I_SEEN, I_COUNT, I_PREV = 3, 4, 5, 6, 7
+K_CLOCK, K_LINK = 6, 7
+I_CROSS_DIR, I_PARTNER, I_SEEN = 3, 4, 5
 T_COLLISION, T_CROSSING = 0, 1
 # Indices into the small arrays ``box`` (f64) and ``counters`` (i64).
 B_L, B_CELL, B_NOW, B_E, B_BETA, B_MU, B_K, B_TC, B_EPOCH, B_SCALE, B_WINDOW = range(11)
@@ -58,7 +61,7 @@ STATUS_OK, STATUS_COLLAPSE = 0, 1
 
 
 # --------------------------------------------------------------------------- free flight
-# kin[i] = (x, y, z, vx, vy, vz, clock, next): r_i(t) = r + v (t - clock).
+# kin[i] = (x, y, z, vx, vy, vz, clock, link): r_i(t) = r + v (t - clock).
 @ti.func
 def r_of(k):
     return ti.Vector([k[0], k[1], k[2]])
@@ -70,25 +73,38 @@ def v_of(k):
 
 
 @ti.func
+def link(nxt, count):
+    """The last slot of kin, bit for bit: the next sphere of the cell list (low 32 bits) and
+    the sphere's collision counter (high 32 bits). A prediction that walks a cell thus reads
+    each candidate's counter from the record it loads anyway."""
+    bits = (ti.cast(count, ti.i64) << 32) | ti.cast(ti.cast(nxt, ti.u32), ti.i64)
+    return ti.bit_cast(bits, ti.f64)
+
+
+@ti.func
 def next_of(k):
-    return ti.cast(k[K_NEXT], ti.i32)
+    return ti.cast((ti.bit_cast(k[K_LINK], ti.i64) << 32) >> 32, ti.i32)
+
+
+@ti.func
+def count_of(k):
+    return ti.cast(ti.bit_cast(k[K_LINK], ti.i64) >> 32, ti.i32)
+
+
+@ti.func
+def set_next(kin: vec8a, i, nxt):
+    k = kin[i]
+    k[K_LINK] = link(nxt, count_of(k))
+    kin[i] = k
 
 
 @ti.func
 def set_kin(kin: vec8a, i, field: ti.template(), value):
     """kin[i][field] = value, as a whole-record store (component stores into vector arrays
-    gave wrong results in this engine with Taichi 1.7.4)."""
+    gave wrong results in this engine with Taichi 1.7.4; so for info too)."""
     k = kin[i]
     k[field] = value
     kin[i] = k
-
-
-@ti.func
-def set_info(info: ivec8a, i, field: ti.template(), value):
-    """info[i][field] = value, as a whole-record store (see set_kin)."""
-    k = info[i]
-    k[field] = value
-    info[i] = k
 
 
 @ti.func
@@ -105,8 +121,8 @@ def bring_to(i, t, kin: vec8a, spin: vec3a, quat: vec4a, orientation: ti.templat
 
 
 # --------------------------------------------------------------------------- cells
-# Cells of edge L/ncell >= 1 (the diameter), as doubly linked lists: kin[i][K_NEXT] and
-# info[i][I_PREV]. info[i][0:3] holds the cell's coordinates; flat index x + ncell (y + ncell z).
+# Cells of edge L/ncell >= 1 (the diameter), as singly linked lists through kin[i][K_LINK].
+# info[i][0:3] holds the cell's coordinates; flat index x + ncell (y + ncell z).
 @ti.func
 def cell_of(inf):
     return ti.Vector([inf[0], inf[1], inf[2]])
@@ -120,27 +136,32 @@ def flat(g, ncell):
 @ti.func
 def cell_insert(i, g, ncell, kin: vec8a, info: ivec8a, head: i32a):
     c = flat(g, ncell)
-    first = head[c]
-    set_kin(kin, i, K_NEXT, ti.cast(first, ti.f64))
-    if first != NONE:
-        set_info(info, first, I_PREV, i)
+    set_next(kin, i, head[c])
     head[c] = i
     inf = info[i]
     for a in ti.static(range(3)):
         inf[a] = g[a]
-    inf[I_PREV] = NONE
     info[i] = inf
 
 
 @ti.func
 def cell_remove(i, ncell, kin: vec8a, info: ivec8a, head: i32a):
-    a, b = info[i][I_PREV], next_of(kin[i])
-    if a != NONE:
-        set_kin(kin, a, K_NEXT, ti.cast(b, ti.f64))
+    """Unlink i from its cell's list, walking from the head: cells hold a sphere or two, and
+    i is usually the head, so this touches fewer records than a doubly linked list."""
+    c = flat(cell_of(info[i]), ncell)
+    after = next_of(kin[i])
+    j = head[c]
+    if j == i:
+        head[c] = after
     else:
-        head[flat(cell_of(info[i]), ncell)] = b
-    if b != NONE:
-        set_info(info, b, I_PREV, a)
+        while True:
+            kj = kin[j]
+            nxt = next_of(kj)
+            if nxt == i:
+                kj[K_LINK] = link(after, count_of(kj))
+                kin[j] = kj
+                break
+            j = nxt
 
 
 @ti.func
@@ -203,28 +224,47 @@ def pair_time(ri, vi, kj, t, shift):
 
 
 @ti.func
-def scan_cells(i, t, g, lo, hi, kin: vec8a, head: i32a, ncell, L, best_time, best_partner):
+def scan_cells(i, t, g, lo, hi, kin: vec8a, head: i32a, ncell, L, best_time, best_partner, best_seen):
     """Earliest collision of i (brought to t, in cell g) with the spheres in cells lo..hi
-    around g."""
+    around g.
+
+    Two passes, chosen by measurement: first the heads of the cells are gathered without
+    branches into a short local list of the non-empty ones (their loads overlap, and most
+    cells are empty), then only those lists are walked.
+    """
     ki = kin[i]
     ri, vi = r_of(ki), v_of(ki)
+    # wrapped neighbour coordinate and image shift per axis, for offsets -1, 0, 1
+    w = ti.Matrix.zero(ti.i32, 3, 3)
+    s = ti.Matrix.zero(ti.f64, 3, 3)
+    for a in ti.static(range(3)):
+        for o in ti.static(range(3)):
+            w[a, o], s[a, o] = wrap(g[a] + o - 1, ncell, L)
+    first = ti.Vector.zero(ti.i32, 27)  # heads of the non-empty cells
+    code = ti.Vector.zero(ti.i32, 27)  # their offsets, 9 (dz+1) + 3 (dy+1) + dx+1
+    m = 0
     for dz in range(lo[2], hi[2] + 1):
-        z, sz = wrap(g[2] + dz, ncell, L)
         for dy in range(lo[1], hi[1] + 1):
-            y, sy = wrap(g[1] + dy, ncell, L)
+            row = ncell * (w[1, dy + 1] + ncell * w[2, dz + 1])
             for dx in range(lo[0], hi[0] + 1):
-                x, sx = wrap(g[0] + dx, ncell, L)
-                shift = ti.Vector([sx, sy, sz])
-                j = head[x + ncell * (y + ncell * z)]
-                while j != NONE:
-                    kj = kin[j]
-                    if j != i:
-                        tij = pair_time(ri, vi, kj, t, shift)
-                        if tij < best_time:
-                            best_time = tij
-                            best_partner = j
-                    j = next_of(kj)
-    return best_time, best_partner
+                h = head[row + w[0, dx + 1]]
+                first[m] = h
+                code[m] = 9 * (dz + 1) + 3 * (dy + 1) + dx + 1
+                m += ti.select(h != NONE, 1, 0)
+    for q in range(m):
+        c = code[q]
+        shift = ti.Vector([s[0, c % 3], s[1, (c // 3) % 3], s[2, c // 9]])
+        j = first[q]
+        while j != NONE:
+            kj = kin[j]
+            if j != i:
+                tij = pair_time(ri, vi, kj, t, shift)
+                if tij < best_time:
+                    best_time = tij
+                    best_partner = j
+                    best_seen = count_of(kj)
+            j = next_of(kj)
+    return best_time, best_partner, best_seen
 
 
 @ti.func
@@ -238,11 +278,12 @@ def predict(i, t, full, kin: vec8a, info: ivec8a, times: vec2a, head: i32a, ncel
     hi = ti.Vector([1, 1, 1])
     best_time = INF
     best_partner = NONE
+    best_seen = 0
     inf = info[i]
     if not full:
         p = inf[I_PARTNER]
-        if p != NONE and info[p][I_COUNT] == inf[I_SEEN]:
-            best_time, best_partner = times[i][T_COLLISION], p
+        if p != NONE and count_of(kin[p]) == inf[I_SEEN]:
+            best_time, best_partner, best_seen = times[i][T_COLLISION], p, inf[I_SEEN]
             d = inf[I_CROSS_DIR]
             side = 1 if d % 2 == 1 else -1
             for a in ti.static(range(3)):
@@ -250,15 +291,13 @@ def predict(i, t, full, kin: vec8a, info: ivec8a, times: vec2a, head: i32a, ncel
                     lo[a] = side
                     hi[a] = side
     g = cell_of(inf)
-    best_time, best_partner = scan_cells(i, t, g, lo, hi, kin, head, ncell, L, best_time, best_partner)
-    seen = 0
-    if best_partner != NONE:
-        seen = info[best_partner][I_COUNT]
+    best_time, best_partner, best_seen = scan_cells(i, t, g, lo, hi, kin, head, ncell, L, best_time,
+                                                    best_partner, best_seen)
     ki = kin[i]
     ct, cd = crossing(r_of(ki), v_of(ki), t, g, size)
     inf = info[i]
     inf[I_PARTNER] = best_partner
-    inf[I_SEEN] = seen
+    inf[I_SEEN] = best_seen
     inf[I_CROSS_DIR] = cd
     info[i] = inf
     times[i] = ti.Vector([best_time, ct])
@@ -298,8 +337,8 @@ def load(pos: vec3a, vel: vec3a, kin: vec8a, info: ivec8a, head: i32a, box: f64a
             if x[a] >= L:
                 x[a] -= L
         v = vel[i]
-        kin[i] = ti.Vector([x[0], x[1], x[2], v[0], v[1], v[2], 0.0, 0.0], dt=ti.f64)
-        info[i] = ti.Vector([0, 0, 0, 0, NONE, 0, 0, NONE], dt=ti.i32)
+        kin[i] = ti.Vector([x[0], x[1], x[2], v[0], v[1], v[2], 0.0, link(NONE, 0)], dt=ti.f64)
+        info[i] = ti.Vector([0, 0, 0, 0, NONE, 0, 0, 0], dt=ti.i32)
         g = ti.min(ti.cast(ti.floor(x / size), ti.i32), ncell - 1)
         cell_insert(i, g, ncell, kin, info, head)
 
@@ -401,7 +440,7 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
             schedule(i, tree_time, tree_id, times, leaves)
         else:
             j = info[i][I_PARTNER]
-            if info[j][I_COUNT] != info[i][I_SEEN]:
+            if count_of(kin[j]) != info[i][I_SEEN]:
                 counters[C_STALE] = counters[C_STALE] + 1
                 bring_to(i, t, kin, spin, quat, orientation)
                 predict(i, t, True, kin, info, times, head, ncell, size, L)
@@ -424,14 +463,14 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
                 for a in ti.static(range(3)):
                     ki[3 + a] += dv[a]
                     kj[3 + a] -= dv[a]
+                ki[K_LINK] = link(next_of(ki), count_of(ki) + 1)
+                kj[K_LINK] = link(next_of(kj), count_of(kj) + 1)
                 kin[i] = ki
                 kin[j] = kj
                 if ti.static(rough):
                     spin[i] = spin[i] + dw
                     spin[j] = spin[j] + dw
                 energy_lost[0] = energy_lost[0] + de * inv_scale2
-                set_info(info, i, I_COUNT, info[i][I_COUNT] + 1)
-                set_info(info, j, I_COUNT, info[j][I_COUNT] + 1)
                 counters[C_COLLISIONS] = counters[C_COLLISIONS] + 1
                 # collapse watch: too many collisions of one sphere inside a short window
                 for p in ti.static(range(2)):
