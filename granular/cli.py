@@ -28,7 +28,7 @@ def _add_run(sub) -> None:
 
 def _run(args) -> int:
     from .engines.base import CollapseError
-    from .run import RENDERS, run_scene
+    from .run import RENDERS, NoDevice, run_scene
     from .scene import SceneError, load_scene
 
     overrides = list(args.overrides)
@@ -44,6 +44,9 @@ def _run(args) -> int:
     out = args.out if args.out is not None else RENDERS / scene.name
     try:
         run_scene(scene, out, progress=not args.quiet, quiet=args.quiet)
+    except NoDevice as err:
+        print(f"granular: error: {err}", file=sys.stderr)
+        return 2
     except CollapseError as err:
         print(f"granular: run stopped: {err}", file=sys.stderr)
         return 1

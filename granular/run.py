@@ -26,6 +26,10 @@ RENDERS = Path("renders")
 _taichi_arch = None
 
 
+class NoDevice(RuntimeError):
+    """The scene asks for a GPU that this machine does not have."""
+
+
 def init_taichi(arch: str = "cpu") -> None:
     """Initialise Taichi once per process, f64 by default, on the named arch.
 
@@ -40,6 +44,10 @@ def init_taichi(arch: str = "cpu") -> None:
         return
     target = ti.cpu if arch == "cpu" else ti.cuda
     ti.init(arch=target, default_fp=ti.f64, offline_cache=True, log_level=ti.WARN)
+    if ti.lang.impl.current_cfg().arch != target:  # Taichi falls back to the CPU silently
+        ti.reset()
+        raise NoDevice("engine.arch = 'gpu' needs a CUDA device, and Taichi found none here; "
+                       "use --arch cpu")
     _taichi_arch = arch
 
 
