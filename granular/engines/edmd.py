@@ -30,6 +30,7 @@ import taichi as ti
 from ..collision import resolve
 from ..motion import turn_quaternion
 from ..state import vec3, vec4
+from . import tournament
 from .base import CollapseError, Engine
 from .. import theory
 
@@ -304,20 +305,10 @@ def predict(i, t, full, kin: vec8a, info: ivec8a, times: vec2a, head: i32a, ncel
 
 
 # --------------------------------------------------------------------------- the tree
-# A complete binary tournament: node k holds the earliest (time, sphere) of its subtree,
-# leaves at leaves + i; the root (node 1) is the next event. Siblings sit side by side, so
-# each level of an update reads one cache line.
 @ti.func
 def schedule(i, tree_time: f64a, tree_id: i32a, times: vec2a, leaves):
-    """Sphere i's event time is min(collision, crossing); replay the tournament up to the root."""
-    node = leaves + i
-    tree_time[node] = ti.min(times[i][T_COLLISION], times[i][T_CROSSING])
-    while node > 1:
-        left = node & ~1
-        winner = left if tree_time[left] <= tree_time[left + 1] else left + 1
-        node >>= 1
-        tree_time[node] = tree_time[winner]
-        tree_id[node] = tree_id[winner]
+    """Sphere i's event is the earlier of its collision and its crossing (tournament.py)."""
+    tournament.update(i, ti.min(times[i][T_COLLISION], times[i][T_CROSSING]), tree_time, tree_id, leaves)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -373,10 +364,7 @@ def predict_all(kin: vec8a, info: ivec8a, times: vec2a, head: i32a, tree_time: f
             tree_time[leaves + leaf] = ti.min(times[leaf][T_COLLISION], times[leaf][T_CROSSING])
     ti.loop_config(serialize=True)
     for k in range(leaves - 1):
-        node = leaves - 1 - k
-        winner = 2 * node if tree_time[2 * node] <= tree_time[2 * node + 1] else 2 * node + 1
-        tree_time[node] = tree_time[winner]
-        tree_id[node] = tree_id[winner]
+        tournament.play(leaves - 1 - k, tree_time, tree_id)
 
 
 @ti.kernel

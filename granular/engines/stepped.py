@@ -37,6 +37,7 @@ from .. import theory
 from ..collision import resolve
 from ..motion import turn_quaternion
 from ..state import vec3, vec4
+from . import tournament
 from .base import CollapseError, Engine
 
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
@@ -432,15 +433,8 @@ def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, p
 # --------------------------------------------------------------------------- serial repair
 @ti.func
 def schedule(i, tree_t: f64a, tree_id: i32a, cand_t: f64a, leaves):
-    """Sphere i's candidate time into the tournament tree; replay up to the root."""
-    node = leaves + i
-    tree_t[node] = cand_t[i]
-    while node > 1:
-        left = node & ~1
-        winner = left if tree_t[left] <= tree_t[left + 1] else left + 1
-        node >>= 1
-        tree_t[node] = tree_t[winner]
-        tree_id[node] = tree_id[winner]
+    """Sphere i's candidate time into the tournament tree (tournament.py)."""
+    tournament.update(i, cand_t[i], tree_t, tree_id, leaves)
 
 
 @ti.kernel
@@ -463,10 +457,7 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
             tree_t[leaves + leaf] = cand_t[leaf]
     ti.loop_config(serialize=True)
     for q in range(leaves - 1):
-        node = leaves - 1 - q
-        winner = 2 * node if tree_t[2 * node] <= tree_t[2 * node + 1] else 2 * node + 1
-        tree_t[node] = tree_t[winner]
-        tree_id[node] = tree_id[winner]
+        tournament.play(leaves - 1 - q, tree_t, tree_id)
     lc[L_NEXT] = 0
     ti.loop_config(serialize=True)
     for it in range(max_events + 1):
