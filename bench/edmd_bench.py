@@ -24,6 +24,11 @@ from granular.scene import load_scene_text  # noqa: E402
 CASES = [  # (label, phi, e, beta)
     ("elastic smooth", 0.1, 1.0, -1.0),
     ("elastic smooth", 0.3, 1.0, -1.0),
+    # spins on, energy conserved: the gas stays homogeneous, so this is the cost of roughness
+    ("elastic rough e=1 beta=1", 0.1, 1.0, 1.0),
+    ("elastic rough e=1 beta=1", 0.3, 1.0, 1.0),
+    # cooling: at N = 32 000 the box is several critical sizes, so the gas starts to cluster
+    # during the benchmark and the rate drifts down from repeat to repeat
     ("rough inelastic e=0.9 beta=0", 0.1, 0.9, 0.0),
     ("rough inelastic e=0.9 beta=0", 0.3, 0.9, 0.0),
 ]
