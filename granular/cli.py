@@ -1,4 +1,4 @@
-"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again.
+"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run.
@@ -56,11 +56,34 @@ def _run(args) -> int:
     return 0
 
 
+def _add_stress(sub) -> None:
+    p = sub.add_parser("stress", help="numerical stability in the hardest corners (pass/fail per case)",
+                       description="Run the stress cases with the exact engine and write stress.md and "
+                                   "stress.json.")
+    p.add_argument("--quick", action="store_true", help="smaller cases (a minute or two)")
+    p.add_argument("--out", type=Path, default=Path("renders") / "stress", help="report folder")
+    p.add_argument("--case", dest="cases", action="append", metavar="NAME", help="run only this case (repeatable)")
+    p.add_argument("--n", type=int, help="spheres per case (default 300 quick, 1000 full)")
+
+
+def _stress(args) -> int:
+    from .stress import cases, run_stress
+
+    known = [c.name for c in cases(args.quick)]
+    unknown = [c for c in (args.cases or []) if c not in known]
+    if unknown:
+        print(f"granular: error: unknown stress case {unknown[0]!r}; cases: {', '.join(known)}", file=sys.stderr)
+        return 2
+    outcomes = run_stress(args.out, quick=args.quick, names=args.cases, n=args.n)
+    return 0 if all(o.passed for o in outcomes) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
+    _add_stress(sub)
     from .render import rerender
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
@@ -69,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
     if args.command == "render":
         return rerender.run(args)
+    if args.command == "stress":
+        return _stress(args)
     parser.print_help()
     return 2
 

@@ -17,17 +17,27 @@ import numpy as np
 from .theory import box_length
 
 FCC_BASIS = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
-MIN_GAP = 1.02  # nearest-neighbour lattice distance at least 1.02 diameters
+MIN_GAP = 1.001  # nearest-neighbour lattice distance at least 1.001 diameters
+
+
+def lattice_cells(n: int, packing_fraction: float) -> int | None:
+    """FCC cells per box edge for the start (4 m^3 >= n sites, about twice n where there is
+    room, nearest neighbours at least MIN_GAP apart), or None if no such lattice exists:
+    near phi = 0.5 only n close to 4 m^3 (256, 500, 864, ...) fits."""
+    L = box_length(n, packing_fraction)
+    m_min = math.ceil((n / 4.0) ** (1.0 / 3.0) - 1e-9)
+    m_max = math.floor(L / (math.sqrt(2.0) * MIN_GAP))
+    if m_min > m_max:
+        return None
+    return min(m_max, max(m_min, round((2.0 * n / 4.0) ** (1.0 / 3.0))))
 
 
 def lattice_positions(n: int, packing_fraction: float, rng: np.random.Generator) -> np.ndarray:
     """n non-overlapping unit-sphere centres in [0, L)^3 (see the module docstring)."""
     L = box_length(n, packing_fraction)
-    m_min = math.ceil((n / 4.0) ** (1.0 / 3.0) - 1e-9)
-    m_max = math.floor(L / (math.sqrt(2.0) * MIN_GAP))
-    if m_min > m_max:
+    m = lattice_cells(n, packing_fraction)
+    if m is None:
         raise ValueError(f"packing fraction {packing_fraction:g} too high for an FCC start with n = {n}")
-    m = min(m_max, max(m_min, round((2.0 * n / 4.0) ** (1.0 / 3.0))))  # about half the sites filled
     cells = np.stack(np.meshgrid(*(np.arange(m),) * 3, indexing="ij"), axis=-1).reshape(-1, 1, 3)
     sites = ((cells + FCC_BASIS) * (L / m)).reshape(-1, 3)
     chosen = sites[rng.choice(len(sites), size=n, replace=False)]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import tomllib
 import typing
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from . import theory
+from .initial import lattice_cells
 from .render.settings import RenderSettings
 from .schema import SceneError, param, parse_section
 
@@ -171,6 +173,12 @@ def _cross_checks(scene: Scene) -> None:
         raise SceneError(
             f"system.n = {s.n} is too small for system.packing_fraction = {s.packing_fraction:g}: "
             f"the box edge {L:.3g} must be at least 4 diameters (raise n or lower the packing fraction)")
+    if lattice_cells(s.n, s.packing_fraction) is None:
+        m = math.ceil((s.n / 4.0) ** (1.0 / 3.0))
+        raise SceneError(
+            f"system.n = {s.n} cannot start without overlaps at system.packing_fraction = "
+            f"{s.packing_fraction:g}: the FCC start needs n close to 4 m^3 there (for example "
+            f"{4 * (m - 1) ** 3} or {4 * m ** 3}), or a lower packing fraction")
     r = scene.run
     if r.until_time is None and r.until_collisions_per_particle is None and r.until_temperature_ratio is None:
         raise SceneError("[run] needs at least one of until_time, until_collisions_per_particle, "

@@ -53,16 +53,29 @@ class Simulation:
             self._observables = self.engine.observables()
         return self._observables
 
-    def _stop_point(self) -> tuple[float, float]:
+    def _limits(self) -> tuple[float, float]:
+        """``[run] until_time`` and ``until_collisions_per_particle`` (inf where absent)."""
         r = self.scene.run
         t = r.until_time if r.until_time is not None else math.inf
         s = r.until_collisions_per_particle if r.until_collisions_per_particle is not None else math.inf
         return t, s
 
+    def _stop_point(self) -> tuple[float, float]:
+        """The next point at which the run must stop, or look whether it has to: the ``[run]``
+        limits, and for ``until_temperature_ratio`` the next whole interval of
+        ``[log] every_collisions_per_particle`` (so the ratio is checked with or without
+        observers)."""
+        r = self.scene.run
+        t, s = self._limits()
+        if r.until_temperature_ratio is not None:
+            every = self.scene.log.every_collisions_per_particle
+            s = min(s, (math.floor(self.engine.collisions_per_particle / every + 1e-9) + 1) * every)
+        return t, s
+
     def _finished(self) -> str:
         r = self.scene.run
         obs = self.observables()
-        t_stop, s_stop = self._stop_point()
+        t_stop, s_stop = self._limits()
         if obs["time"] >= t_stop * (1 - 1e-12):
             return "until_time"
         if obs["collisions_per_particle"] >= s_stop * (1 - 1e-12):

@@ -88,3 +88,17 @@ def test_an_interrupted_run_leaves_a_readable_log(tiny_scene, tmp_path):
     log = read_energy_log(out / "log.h5")
     assert len(log["time"]) > 20
     assert log["temperature_translational"][-1] < log["temperature_translational"][0]
+
+
+def test_temperature_ratio_stop_without_observers():
+    """until_temperature_ratio is checked at regular points even when nothing is logged."""
+    from granular.run import build_simulation
+
+    from conftest import make_scene
+
+    scene = make_scene(n=300, e=0.5, until="until_temperature_ratio = 0.01")
+    sim = build_simulation(scene, out_dir=None)
+    sim.run()
+    assert sim.stop_reason == "until_temperature_ratio"
+    T = sim.observables()["temperature_translational"]
+    assert 0.003 < T <= 0.01

@@ -75,3 +75,9 @@ def test_parsing_a_scene_imports_no_taichi_kernels():
             "print(any(m.startswith('taichi') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_start_that_cannot_be_packed_is_a_scene_error():
+    with pytest.raises(SceneError, match=r"system.n = 300 cannot start without overlaps at system.packing_fraction = 0.5.*500"):
+        make_scene(n=300, phi=0.5)
+    assert make_scene(n=500, phi=0.5).system.n == 500

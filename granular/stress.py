@@ -1,0 +1,198 @@
+"""``granular stress``: numerical stability in the hardest corners (issue 5, point 4).
+
+Each case is a small scene run with the exact engine; every case is checked for the same
+invariants (no NaN or inf, no overlap beyond 1e-9 diameters, total momentum zero to
+round-off, energy lost equal to the sum of the per-collision losses to 1e-9 relative) plus
+a check of its own. The result is one pass/fail line per case with its figures, written to
+``OUT/stress.md`` and ``OUT/stress.json`` as well as to the terminal.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import theory
+from .scene import Scene, load_scene_text
+
+BASE = """
+[system]
+n = {n}
+packing_fraction = {phi}
+inertia_factor = {k}
+seed = {seed}
+[collision]
+normal_restitution = {e}
+tangential_restitution = {beta}
+{extra}
+[initial]
+temperature_translational = 1.0
+temperature_rotational = {R0}
+[run]
+{until}
+"""
+
+
+@dataclass
+class Case:
+    """One corner: scene values, the stop, and the case's own check (None: invariants only)."""
+
+    name: str
+    values: dict
+    until: str
+    check: Callable[[dict], tuple[bool, str]] | None = None
+    expect_collapse: bool = False
+
+    def scene(self, n: int) -> Scene:
+        v = dict(n=n, phi=0.1, k=0.4, seed=1, e=0.9, beta=0.0, R0=1.0, extra="") | self.values
+        n = v["n"]
+        return load_scene_text(BASE.format(until=self.until, **v), f"stress_{self.name}")
+
+
+def _ratio_check(tolerance: float) -> Callable[[dict], tuple[bool, str]]:
+    def check(r: dict) -> tuple[bool, str]:
+        ok = r["ratio_theory"] is not None and abs(r["ratio"] / r["ratio_theory"] - 1) < tolerance
+        return ok, f"R/T = {r['ratio']:.4g} against {r['ratio_theory']:.4g} (within {tolerance:.0%})"
+    return check
+
+
+def _cooled(decades: float) -> Callable[[dict], tuple[bool, str]]:
+    def check(r: dict) -> tuple[bool, str]:
+        fallen = math.log10(1.0 / r["temperature_translational"])
+        ok = fallen >= decades and r["velocity_scale"] > 1.0
+        ratio_ok, ratio_text = _ratio_check(0.15)(r)
+        return ok and ratio_ok, (f"T fell by {fallen:.1f} decades, velocity scale {r['velocity_scale']:.3g}; "
+                                 + ratio_text)
+    return check
+
+
+def _equipartition(r: dict) -> tuple[bool, str]:
+    ok = abs(r["ratio"] - 1.0) < 0.1
+    return ok, f"R/T = {r['ratio']:.4g} (elastic rough: relaxes to 1)"
+
+
+def _spins_unchanged(r: dict) -> tuple[bool, str]:
+    ok = r["temperature_rotational"] == r["temperature_rotational_initial"]
+    return ok, f"R = {r['temperature_rotational']:.6g} (unchanged: {ok})"
+
+
+def cases(quick: bool) -> list[Case]:
+    decades = 6 if quick else 12
+    return [
+        # dilute, so that the small box stays below the critical size while it cools
+        Case("cooling_many_decades", dict(e=0.5, beta=0.0, phi=0.01),
+             f"until_temperature_ratio = 1e-{decades}", _cooled(decades)),
+        Case("very_inelastic_dense", dict(e=0.05, beta=0.0, phi=0.4, extra="tc = 1e-4"),
+             "until_collisions_per_particle = 5.0"),
+        # phi = 0.5 needs n = 4 m^3 for the FCC start
+        Case("near_jammed_start", dict(n=500, e=0.9, beta=0.0, phi=0.5), "until_collisions_per_particle = 5.0"),
+        Case("beta_-1", dict(beta=-1.0), "until_collisions_per_particle = 5.0", _spins_unchanged),
+        Case("beta_-0.99", dict(beta=-0.99), "until_collisions_per_particle = 5.0"),
+        Case("beta_0.99", dict(beta=0.99), "until_collisions_per_particle = 5.0"),
+        Case("beta_1_elastic", dict(e=1.0, beta=1.0, R0=0.2), "until_collisions_per_particle = 10.0",
+             _equipartition),
+        Case("k_0.1", dict(k=0.1), "until_collisions_per_particle = 5.0"),
+        Case("k_2/3", dict(k=2.0 / 3.0), "until_collisions_per_particle = 5.0"),
+        # |w| a / |v| = 100 at the start: R/T = (k/4) 100^2 = 1000
+        Case("huge_spins", dict(R0=1000.0), "until_collisions_per_particle = 5.0"),
+        Case("friction", dict(beta=0.5, extra="friction = 0.1"), "until_collisions_per_particle = 5.0"),
+        Case("collapse_without_tc", dict(e=0.05, beta=-1.0, phi=0.35), "until_collisions_per_particle = 1000.0",
+             expect_collapse=True),
+        Case("collapse_with_tc", dict(e=0.05, beta=-1.0, phi=0.35, extra="tc = 1e-3"),
+             "until_collisions_per_particle = 50.0"),
+    ]
+
+
+def min_distance(position: np.ndarray, box_length: float) -> float:
+    """Smallest nearest-image distance between sphere centres (O(N^2), small N only)."""
+    best = math.inf
+    for start in range(0, len(position), 512):
+        d = position[start:start + 512, None, :] - position[None, :, :]
+        d -= box_length * np.round(d / box_length)
+        r = np.sqrt(np.sum(d * d, axis=-1))
+        r[np.arange(len(r)), np.arange(start, start + len(r))] = math.inf
+        best = min(best, float(r.min()))
+    return best
+
+
+@dataclass
+class Outcome:
+    name: str
+    passed: bool
+    text: str
+    figures: dict = field(default_factory=dict)
+
+
+def run_case(case: Case, n: int) -> Outcome:
+    """Run one case and check the invariants and its own condition."""
+    from .engines import CollapseError
+    from .run import build_simulation, summary_of
+
+    scene = case.scene(n)
+    n = scene.system.n
+    sim = build_simulation(scene, out_dir=None)
+    R0 = sim.engine.temperatures()[1]
+    start = time.perf_counter()
+    try:
+        sim.run()
+    except CollapseError as err:
+        seconds = time.perf_counter() - start
+        return Outcome(case.name, case.expect_collapse, f"stopped with CollapseError after {seconds:.1f} s: "
+                       f"{str(err).split(';')[0]}", {"seconds": seconds})
+    if case.expect_collapse:
+        return Outcome(case.name, False, "expected an inelastic collapse, but the run finished")
+    r = summary_of(sim)
+    r["temperature_rotational_initial"] = R0
+    r["velocity_scale"] = sim.state.velocity_scale
+    obs = sim.observables()
+    gap = min_distance(sim.state.wrapped_position(), sim.state.box_length) - 1.0
+    momentum = float(np.abs(obs["total_momentum"]).max() / math.sqrt(n * max(obs["temperature_translational"], 1e-300)))
+    checks = {
+        "finite": obs["non_finite"] == 0,
+        "no_overlap": gap > -1e-9,
+        "momentum": momentum < 1e-9,
+        "energy_balance": abs(r["energy_balance_relative_error"]) < 1e-9,
+    }
+    own_ok, own_text = case.check(r) if case.check else (True, "")
+    passed = all(checks.values()) and own_ok
+    failed = [k for k, ok in checks.items() if not ok]
+    text = (f"{r['collisions']} collisions, smallest gap {gap:+.1e}, |P| / sqrt(N T) {momentum:.1e}, "
+            f"energy balance {r['energy_balance_relative_error']:+.1e}"
+            + (f"; {own_text}" if own_text else "") + (f"; FAILED: {', '.join(failed)}" if failed else ""))
+    figures = dict(collisions=r["collisions"], gap=gap, momentum=momentum,
+                   energy_balance=r["energy_balance_relative_error"], ratio=r["ratio"],
+                   temperature_translational=r["temperature_translational"], wall_seconds=r["wall_seconds"])
+    return Outcome(case.name, passed, text, figures)
+
+
+def run_stress(out: Path, quick: bool = False, names: list[str] | None = None, n: int | None = None) -> list[Outcome]:
+    """Run the cases (all, or those named), print and write the report; returns the outcomes."""
+    from .run import init_taichi
+
+    init_taichi("cpu")
+    n = n or (300 if quick else 1000)
+    chosen = [c for c in cases(quick) if names is None or c.name in names]
+    outcomes = []
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [f"# granular stress ({'quick' if quick else 'full'}, N = {n}, engine edmd, f64)", "",
+             "f32 against f64: not run (no f32 engine yet).", ""]
+    for case in chosen:
+        o = run_case(case, n)
+        outcomes.append(o)
+        line = f"{'PASS' if o.passed else 'FAIL'}  {o.name:22s} {o.text}"
+        print(line, flush=True)
+        lines.append(f"- **{'PASS' if o.passed else 'FAIL'}** `{o.name}`: {o.text}")
+    (out / "stress.md").write_text("\n".join(lines) + "\n")
+    (out / "stress.json").write_text(json.dumps([o.__dict__ for o in outcomes], indent=2, default=float) + "\n")
+    passed = sum(o.passed for o in outcomes)
+    print(f"stress: {passed} passed, {len(outcomes) - passed} failed")
+    return outcomes
+
+
+__all__ = ["run_stress", "cases", "theory"]
