@@ -115,18 +115,25 @@ class Engine(abc.ABC):
         """Physical time of the synchronised state: epoch + velocity_scale * internal time."""
         return self._epoch + self.state.velocity_scale * self._now
 
-    def _begin_rescale(self) -> float:
+    def _begin_rescale(self) -> tuple[float, np.ndarray]:
         """The shared half of a rescale (physics.md point 2): f = sqrt(T_ref / T_internal);
         the physical time so far becomes the new epoch, the internal clock restarts at 0 and
-        ``velocity_scale`` grows by f. The engine then multiplies its velocities and spins by f
-        and re-predicts. Physical time and energies stay exact. Returns f."""
+        ``velocity_scale`` grows by f. The engine then sets v <- (v - drift) f, w <- w f and
+        re-predicts. Physical time and energies stay exact. Returns (f, drift).
+
+        ``drift`` is the mean velocity, which collisions keep at zero but for round-off. The
+        round-off of total momentum is an absolute amount at the velocity scale where it was
+        made, so relative to a cooling gas it grows like 1/sqrt(T) (1e-15 became 1e-9 over 12
+        decades of T); taking it out at each rescale keeps it at round-off."""
         st = self.state
+        sums = self.kinetic_sums()
+        drift = sums[2:5] / st.n
         factor = math.sqrt(self.reference_temperature / (self.temperatures()[0] * st.velocity_scale ** 2))
         self._epoch = self.time
         self._now = 0.0
         st.time_offset = self._epoch
         st.velocity_scale *= factor
-        return factor
+        return factor, drift
 
     def needs_rescale(self) -> bool:
         """True when the internal temperature fell below reference / rescale_factor."""

@@ -480,12 +480,13 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
 
 
 @ti.kernel
-def scale_velocities(factor: ti.f64, kin: vec8a, spin: vec3a):
-    """Multiply every velocity and spin by ``factor``; clocks restart at 0 (all equal before)."""
+def scale_velocities(factor: ti.f64, drift: vec3, kin: vec8a, spin: vec3a):
+    """v <- (v - drift) factor and w <- w factor; clocks restart at 0 (all equal before).
+    ``drift`` is the mean velocity, zero but for round-off (see Engine._begin_rescale)."""
     for i in kin:
         k = kin[i]
         for a in ti.static(range(3)):
-            k[3 + a] *= factor
+            k[3 + a] = (k[3 + a] - drift[a]) * factor
         k[K_CLOCK] = 0.0
         kin[i] = k
         spin[i] = spin[i] * factor
@@ -602,9 +603,9 @@ class EventDrivenEngine(Engine):
 
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale) and re-predict every sphere."""
-        factor = self._begin_rescale()
+        factor, drift = self._begin_rescale()
         self.window_start.fill(-INF)
-        scale_velocities(factor, self.kin, self.state.spin)
+        scale_velocities(factor, drift, self.kin, self.state.spin)
         self._write_box()
         self._export()
         self._predict_all()

@@ -532,10 +532,11 @@ def zero_path(path: f64a):
 
 
 @ti.kernel
-def scale_velocities(factor: ti.f64, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template()):
-    """Multiply every velocity and spin by factor; clocks restart at 0 (all equal before)."""
+def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template()):
+    """v <- (v - drift) factor, w <- w factor; clocks restart at 0 (all equal before).
+    ``drift`` is the mean velocity, zero but for round-off (see Engine._begin_rescale)."""
     for i in vel:
-        vel[i] = vel[i] * factor
+        vel[i] = (vel[i] - drift) * factor
         clock[i] = 0.0
         if ti.static(rough):
             spin[i] = spin[i] * factor
@@ -850,8 +851,8 @@ class SteppedEngine(Engine):
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale), then rebuild the lists and re-predict."""
         st = self.state
-        factor = self._begin_rescale()
-        scale_velocities(factor, st.velocity, st.spin, st.clock, self.rule.rough)
+        factor, drift = self._begin_rescale()
+        scale_velocities(factor, drift, st.velocity, st.spin, st.clock, self.rule.rough)
         self._write_par()
         self._dt = self._step_length()
         self._rebuild(self._dt)
