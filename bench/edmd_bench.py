@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from granular.engines import make_engine  # noqa: E402
 from granular.initial import make_initial_state  # noqa: E402
 from granular.run import init_taichi  # noqa: E402
-from granular.scene import load_scene_text  # noqa: E402
+from granular.scene import load_scene_text, scene_text  # noqa: E402
 
 CASES = [  # (label, phi, e, beta)
     ("elastic smooth", 0.1, 1.0, -1.0),
@@ -35,19 +35,7 @@ CASES = [  # (label, phi, e, beta)
 
 
 def scene(n: int, phi: float, e: float, beta: float):
-    return load_scene_text(f"""
-[system]
-n = {n}
-packing_fraction = {phi}
-[collision]
-normal_restitution = {e}
-tangential_restitution = {beta}
-[initial]
-temperature_translational = 1.0
-temperature_rotational = 1.0
-[run]
-until_collisions_per_particle = 1.0
-""", "bench")
+    return load_scene_text(scene_text(n, phi, e, beta, until="until_collisions_per_particle = 1.0"), "bench")
 
 
 def main() -> None:

@@ -227,6 +227,30 @@ def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) 
     return scene
 
 
+def scene_text(n: int, phi: float, e: float, beta: float, *, k: float = 0.4, seed: int = 1,
+               T: float = 1.0, R: float = 1.0, until: str = "until_collisions_per_particle = 5.0",
+               extra: str = "", melt: float = 3.0) -> str:
+    """The TOML of a plain scene (tests, stress cases, benchmarks); ``extra`` goes into
+    ``[collision]`` (e.g. ``"tc = 1e-4"``), ``until`` into ``[run]``."""
+    return f"""
+[system]
+n = {n}
+packing_fraction = {phi}
+inertia_factor = {k}
+seed = {seed}
+[collision]
+normal_restitution = {e}
+tangential_restitution = {beta}
+{extra}
+[initial]
+temperature_translational = {T}
+temperature_rotational = {R}
+melt_collisions_per_particle = {melt}
+[run]
+{until}
+"""
+
+
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "fig1"
 

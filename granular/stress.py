@@ -19,25 +19,7 @@ from typing import Callable
 import numpy as np
 
 from . import theory
-from .scene import Scene, load_scene_text
-
-BASE = """
-[system]
-n = {n}
-packing_fraction = {phi}
-inertia_factor = {k}
-seed = {seed}
-[collision]
-normal_restitution = {e}
-tangential_restitution = {beta}
-{extra}
-[initial]
-temperature_translational = 1.0
-temperature_rotational = {R0}
-[run]
-{until}
-"""
-
+from .scene import Scene, load_scene_text, scene_text
 
 @dataclass
 class Case:
@@ -50,9 +32,8 @@ class Case:
     expect_collapse: bool = False
 
     def scene(self, n: int) -> Scene:
-        v = dict(n=n, phi=0.1, k=0.4, seed=1, e=0.9, beta=0.0, R0=1.0, extra="") | self.values
-        n = v["n"]
-        return load_scene_text(BASE.format(until=self.until, **v), f"stress_{self.name}")
+        v = dict(n=n, phi=0.1, e=0.9, beta=0.0) | self.values
+        return load_scene_text(scene_text(until=self.until, **v), f"stress_{self.name}")
 
 
 def _ratio_check(tolerance: float) -> Callable[[dict], tuple[bool, str]]:
@@ -95,12 +76,12 @@ def cases(quick: bool) -> list[Case]:
         Case("beta_-1", dict(beta=-1.0), "until_collisions_per_particle = 5.0", _spins_unchanged),
         Case("beta_-0.99", dict(beta=-0.99), "until_collisions_per_particle = 5.0"),
         Case("beta_0.99", dict(beta=0.99), "until_collisions_per_particle = 5.0"),
-        Case("beta_1_elastic", dict(e=1.0, beta=1.0, R0=0.2), "until_collisions_per_particle = 10.0",
+        Case("beta_1_elastic", dict(e=1.0, beta=1.0, R=0.2), "until_collisions_per_particle = 10.0",
              _equipartition),
         Case("k_0.1", dict(k=0.1), "until_collisions_per_particle = 5.0"),
         Case("k_2/3", dict(k=2.0 / 3.0), "until_collisions_per_particle = 5.0"),
         # |w| a / |v| = 100 at the start: R/T = (k/4) 100^2 = 1000
-        Case("huge_spins", dict(R0=1000.0), "until_collisions_per_particle = 5.0"),
+        Case("huge_spins", dict(R=1000.0), "until_collisions_per_particle = 5.0"),
         Case("friction", dict(beta=0.5, extra="friction = 0.1"), "until_collisions_per_particle = 5.0"),
         Case("collapse_without_tc", dict(e=0.05, beta=-1.0, phi=0.35), "until_collisions_per_particle = 1000.0",
              expect_collapse=True),

@@ -4,6 +4,7 @@ import pytest
 
 from granular.run import init_taichi
 from granular.scene import load_scene_text
+from granular.scene import scene_text as _scene_text
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -11,25 +12,9 @@ def taichi_cpu():
     init_taichi("cpu")
 
 
-def scene_text(n=300, phi=0.1, e=0.9, beta=0.0, k=0.4, seed=1, T=1.0, R=1.0, until="until_collisions_per_particle = 5.0",
-               extra="", melt=3.0):
-    return f"""
-[system]
-n = {n}
-packing_fraction = {phi}
-inertia_factor = {k}
-seed = {seed}
-[collision]
-normal_restitution = {e}
-tangential_restitution = {beta}
-{extra}
-[initial]
-temperature_translational = {T}
-temperature_rotational = {R}
-melt_collisions_per_particle = {melt}
-[run]
-{until}
-"""
+def scene_text(n=300, phi=0.1, e=0.9, beta=0.0, **kwargs):
+    """A small scene's TOML (granular.scene.scene_text with test defaults)."""
+    return _scene_text(n, phi, e, beta, **kwargs)
 
 
 def make_scene(name="t", overrides=(), **kwargs):
