@@ -1,7 +1,30 @@
 """Free flight between collisions, shared by both engines: r advances linearly, w is constant,
 so the orientation turns exactly by the angle |w| dt about w (physics.md, Particles)."""
 
+import math
+
 import taichi as ti
+
+
+@ti.func
+def contact_time(dr, dv, t):
+    """Time of the next contact |dr + dv (s - t)| = 1 at or after t of a pair with relative
+    position dr and velocity dv at time t, or inf.
+
+    Overlapping and approaching: t (collide at once); overlapping and receding: never.
+    Uses the stable root c / (-b + sqrt(b^2 - v^2 c)) of the contact quadratic.
+    """
+    b = dr.dot(dv)
+    result = math.inf
+    if b < 0.0:
+        c = dr.dot(dr) - 1.0
+        if c <= 0.0:
+            result = t
+        else:
+            disc = b * b - dv.dot(dv) * c
+            if disc > 0.0:
+                result = t + c / (-b + ti.sqrt(disc))
+    return result
 
 
 @ti.func

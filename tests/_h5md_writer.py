@@ -14,19 +14,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-SCENE_TOML = """\
-[system]
-n = 100
-packing_fraction = 0.1
-[collision]
-normal_restitution = 0.9
-tangential_restitution = 0.0
-[initial]
-temperature_translational = 1.0
-temperature_rotational = 1.0
-[run]
-until_collisions_per_particle = 1.0
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from granular.scene import scene_text  # noqa: E402
+
+SCENE_TOML = scene_text(100, 0.1, 0.9, 0.0, until="until_collisions_per_particle = 1.0")
 
 
 def make_scene(overrides=()):
@@ -101,7 +92,6 @@ class FakeSim:
 
 
 def main(argv: list[str]) -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from granular.observers.energy_log import EnergyLog
     from granular.observers.h5md import H5MDFile
     from granular.observers.snapshots import Snapshots

@@ -18,23 +18,11 @@ import taichi as ti
 from granular.render import colour
 from granular.render.camera import make_camera
 from granular.render.settings import RenderSettings
-from granular.scene import SceneError, load_scene_text
+from granular.scene import SceneError, load_scene_text, scene_text
 
 ROOT = Path(__file__).resolve().parent.parent
 
-BASE_SCENE = """
-[system]
-n = 200
-packing_fraction = 0.05
-[collision]
-normal_restitution = 0.9
-tangential_restitution = 0.0
-[initial]
-temperature_translational = 1.0
-temperature_rotational = 1.0
-[run]
-until_collisions_per_particle = 10
-"""
+BASE_SCENE = scene_text(200, 0.05, 0.9, 0.0, until="until_collisions_per_particle = 10")
 
 
 def make_state(positions, spins, box, orientation=False):

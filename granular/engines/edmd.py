@@ -28,7 +28,7 @@ import numpy as np
 import taichi as ti
 
 from ..collision import resolve
-from ..motion import turn_quaternion
+from ..motion import contact_time, turn_quaternion
 from ..state import vec3, vec4
 from . import tournament
 from .base import CollapseError, Engine
@@ -203,25 +203,12 @@ def wrap(x, ncell, L):
 # --------------------------------------------------------------------------- prediction
 @ti.func
 def pair_time(ri, vi, kj, t, shift):
-    """Internal time of contact |r_j - r_i| = 1 at or after t, or inf. Sphere i is at (ri, vi)
-    at time t; sphere j's record is kj and its image is displaced by ``shift``.
-
-    Overlapping and approaching: now (collide at once); overlapping and receding: never.
-    Uses the stable root c / (-b + sqrt(b^2 - v^2 c)) of the contact quadratic.
-    """
+    """Internal time of contact |r_j - r_i| = 1 at or after t, or inf (motion.contact_time).
+    Sphere i is at (ri, vi) at time t; sphere j's record is kj and its image is displaced by
+    ``shift``."""
     dv = v_of(kj) - vi
     dr = r_of(kj) + v_of(kj) * (t - kj[K_CLOCK]) + shift - ri
-    b = dr.dot(dv)
-    result = INF
-    if b < 0.0:
-        c = dr.dot(dr) - 1.0
-        if c <= 0.0:
-            result = t
-        else:
-            disc = b * b - dv.dot(dv) * c
-            if disc > 0.0:
-                result = t + c / (-b + ti.sqrt(disc))
-    return result
+    return contact_time(dr, dv, t)
 
 
 @ti.func

@@ -35,7 +35,7 @@ import taichi as ti
 
 from .. import theory
 from ..collision import resolve
-from ..motion import turn_quaternion
+from ..motion import contact_time, turn_quaternion
 from ..state import vec3, vec4
 from . import tournament
 from .base import CollapseError, Engine
@@ -210,20 +210,10 @@ def pair_time(a, b, pos: vec3a, vel: vec3a, clock: f64a, L):
     dv = vel[q] - vel[p]
     dr = (pos[q] + vel[q] * (t - cq)) - (pos[p] + vel[p] * (t - cp))
     dr = nearest_image(dr, L)
-    bb = dr.dot(dv)
-    c = dr.dot(dr) - 1.0
     flag = 0
-    if c < -OVERLAP_TOL:
+    if dr.dot(dr) - 1.0 < -OVERLAP_TOL:
         flag = 1
-    result = INF
-    if bb < 0.0:
-        if c <= 0.0:
-            result = t
-        else:
-            disc = bb * bb - dv.dot(dv) * c
-            if disc > 0.0:
-                result = t + c / (-bb + ti.sqrt(disc))
-    return result, flag
+    return contact_time(dr, dv, t), flag
 
 
 @ti.func
