@@ -1,4 +1,5 @@
-"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine.
+"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine,
+``validate`` the physics.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run.
@@ -78,12 +79,37 @@ def _stress(args) -> int:
     return 0 if all(o.passed for o in outcomes) else 1
 
 
+def _add_validate(sub) -> None:
+    from .validation.report import SECTION_NAMES
+
+    p = sub.add_parser("validate", help="the kinetic theory against the exact dynamics (report with plots)",
+                       description="Reproduce the paper's figures and check the theory (initial rates, R/T on a "
+                                   "grid, Enskog rate, t^-2 law, both engines); writes validation.md and PNGs.")
+    p.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
+    p.add_argument("--out", type=Path, default=Path("renders") / "validation", help="report folder")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--section", dest="sections", action="append", choices=SECTION_NAMES,
+                   help="run only this section (repeatable)")
+    p.add_argument("--resume", action="store_true", help="reuse the runs already in OUT/runs.jsonl")
+
+
+def _validate(args) -> int:
+    from .validation.report import run_validation
+
+    if args.workers is not None and args.workers < 1:
+        print("granular: error: --workers must be at least 1", file=sys.stderr)
+        return 2
+    return run_validation(args.out, quick=args.quick, workers=args.workers, sections=args.sections,
+                          resume=args.resume)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
     _add_stress(sub)
+    _add_validate(sub)
     from .render import rerender
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
@@ -94,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         return rerender.run(args)
     if args.command == "stress":
         return _stress(args)
+    if args.command == "validate":
+        return _validate(args)
     parser.print_help()
     return 2
 

@@ -65,6 +65,18 @@ def maxwellian(n: int, temperature: float, rng: np.random.Generator, zero_mean: 
     return x * math.sqrt(temperature / current)
 
 
+def melt_collisions(scene) -> float:
+    """Collisions per particle of melting: the scene's value, else max(3, 60 phi).
+
+    After melting, dense starts need time for their structure to relax: at phi = 0.4 the
+    collision rate of an elastic gas is still 50 % above Enskog's over the 5 collisions per
+    particle after a melt of 3, 12 % over the next 5, and within its noise after that
+    (``granular validate``, section enskog); dilute starts are relaxed after 3.
+    """
+    given = scene.initial.melt_collisions_per_particle
+    return given if given is not None else max(3.0, 60.0 * scene.system.packing_fraction)
+
+
 def make_initial_state(scene, orientation: bool = False):
     """The scene's start: lattice, melted by elastic smooth EDMD, then fresh Maxwellian
     velocities and spins at exactly T(0) and R(0) (see the module docstring).
@@ -80,12 +92,13 @@ def make_initial_state(scene, orientation: bool = False):
     L = box_length(s.n, s.packing_fraction)
     position = lattice_positions(s.n, s.packing_fraction, rng)
     melt_velocity = maxwellian(s.n, 1.0, rng)
-    if init.melt_collisions_per_particle > 0:
+    melt_amount = melt_collisions(scene)
+    if melt_amount > 0:
         state = State.from_numpy(position, melt_velocity, np.zeros((s.n, 3)), L, s.inertia_factor)
         melt = EventDrivenEngine(state, RuleFlags(rough=False, friction=False, tc=False),
                                  normal_restitution=1.0, tangential_restitution=-1.0,
                                  friction=None, tc=None)
-        melt.advance(until_collisions=math.ceil(init.melt_collisions_per_particle * s.n / 2))
+        melt.advance(until_collisions=math.ceil(melt_amount * s.n / 2))
         position = state.wrapped_position()
     inertia = s.inertia_factor / 4.0
     velocity = maxwellian(s.n, init.temperature_translational, rng)

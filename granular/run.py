@@ -65,7 +65,7 @@ def log_trigger(scene: Scene) -> AnyOf:
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False):
     """State, engine and observers for a scene (Taichi must be initialised)."""
     from .engines import make_engine
-    from .initial import make_initial_state
+    from .initial import make_initial_state, melt_collisions
     from .observers.progress import Progress
     from .simulation import Simulation
 
@@ -77,7 +77,8 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False)
         from .observers.energy_log import EnergyLog
 
         extra = {"taichi_arch": scene.engine.arch, "python": platform.python_version(),
-                 "machine": platform.machine(), "processor": platform.processor() or "unknown"}
+                 "machine": platform.machine(), "processor": platform.processor() or "unknown",
+                 "melt_collisions_per_particle": melt_collisions(scene)}
         observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra))
         if scene.snapshots is not None:
             from .observers.snapshots import Snapshots

@@ -61,8 +61,10 @@ class Initial:
 
     temperature_translational: float = param(lo=0.0, lo_open=True, doc="T(0)")
     temperature_rotational: float = param(lo=0.0, doc="R(0)")
-    melt_collisions_per_particle: float = param(
-        3.0, lo=0.0, hi=1000.0, doc="elastic smooth collisions that melt the start lattice")
+    melt_collisions_per_particle: float | None = param(
+        None, lo=0.0, hi=1000.0,
+        doc="elastic smooth collisions per particle that melt the start lattice "
+            "(absent: max(3, 60 phi), see initial.melt_collisions)")
 
 
 @dataclass(frozen=True)
@@ -229,9 +231,10 @@ def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) 
 
 def scene_text(n: int, phi: float, e: float, beta: float, *, k: float = 0.4, seed: int = 1,
                T: float = 1.0, R: float = 1.0, until: str = "until_collisions_per_particle = 5.0",
-               extra: str = "", melt: float = 3.0) -> str:
+               extra: str = "", melt: float | None = 3.0) -> str:
     """The TOML of a plain scene (tests, stress cases, benchmarks); ``extra`` goes into
-    ``[collision]`` (e.g. ``"tc = 1e-4"``), ``until`` into ``[run]``."""
+    ``[collision]`` (e.g. ``"tc = 1e-4"``), ``until`` into ``[run]``; ``melt = None`` leaves
+    the melt to its default."""
     return f"""
 [system]
 n = {n}
@@ -245,7 +248,7 @@ tangential_restitution = {beta}
 [initial]
 temperature_translational = {T}
 temperature_rotational = {R}
-melt_collisions_per_particle = {melt}
+{"" if melt is None else f"melt_collisions_per_particle = {melt}"}
 [run]
 {until}
 """

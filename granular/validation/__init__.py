@@ -1,0 +1,8 @@
+"""``granular validate``: the kinetic theory checked against the exact dynamics (issue 5).
+
+Sections (each a module with ``jobs(quick)`` and ``report(results, planned, out)``):
+``figures`` (the paper's Fig. 1 and Fig. 2, the t^-2 law), ``initial_rates`` and ``enskog``
+(rates.py), ``ratio`` (R/T on a grid of (e, beta)), ``engines`` (edmd and stepped side by
+side). :func:`granular.validation.report.run_validation` runs them in worker processes and
+writes ``validation.md`` with its PNGs.
+"""

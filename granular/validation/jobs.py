@@ -1,0 +1,124 @@
+"""One validation run: a scene, a seed, an engine, and the points at which to record it.
+
+A :class:`Job` is plain data (it travels to a worker process); :func:`run_job` runs it and
+returns plain data (lists of floats), so that results can be written as JSON lines the
+moment they arrive and read back by the report.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time as wallclock
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..observers.base import Observer
+from ..triggers import AtTimes, EveryCollisions, Trigger
+
+# Homogeneity is judged on a grid of HOMOGENEITY_CELLS^3 coarse cells (see homogeneity()).
+HOMOGENEITY_CELLS = 6
+
+
+@dataclass(frozen=True)
+class Job:
+    """A run of ``scene_toml`` (with ``overrides``) recorded at physical ``times`` or every
+    ``every_collisions`` collisions per particle (one of the two)."""
+
+    section: str
+    group: str                 # the runs of one group are an ensemble over seeds
+    seed: int
+    scene_toml: str
+    overrides: tuple[str, ...] = ()
+    times: tuple[float, ...] = ()
+    every_collisions: float | None = None
+    params: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def key(self) -> str:
+        """Stable identity of the job (for the results file)."""
+        text = repr((self.section, self.group, self.seed, self.scene_toml, self.overrides, self.times,
+                     self.every_collisions))
+        return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def homogeneity(position: np.ndarray, velocity: np.ndarray, box_length: float,
+                cells: int = HOMOGENEITY_CELLS) -> tuple[float, float]:
+    """(density index, flow index) on a grid of ``cells``^3 coarse cells.
+
+    density index = var(n_c) / mean(n_c): 1 for an ideal gas, below 1 for a dense fluid,
+    far above 1 once clusters form. flow index = sum_c n_c |u_c|^2 / (3 T m), u_c the mean
+    velocity of cell c, m the number of occupied cells: about 1 when the cell velocities are
+    only thermal noise (each has variance T / n_c per component), far above 1 once shear
+    modes (vortices) grow, which comes before density clusters.
+    """
+    n = len(position)
+    idx = np.floor(np.mod(position, box_length) / box_length * cells).astype(np.int64) % cells
+    flat = (idx[:, 0] * cells + idx[:, 1]) * cells + idx[:, 2]
+    counts = np.bincount(flat, minlength=cells ** 3).astype(float)
+    density_index = counts.var() / counts.mean()
+    u = velocity - velocity.mean(axis=0)
+    temperature = float(np.sum(u * u)) / (3 * n)
+    sums = np.stack([np.bincount(flat, weights=u[:, d], minlength=cells ** 3) for d in range(3)], axis=1)
+    occupied = counts > 0
+    flow = float(np.sum(np.sum(sums[occupied] ** 2, axis=1) / counts[occupied]))
+    flow_index = flow / (3.0 * temperature * occupied.sum()) if temperature > 0 else math.nan
+    return float(density_index), float(flow_index)
+
+
+class Recorder(Observer):
+    """Records time, collisions, T, R and the homogeneity indices at every firing."""
+
+    def __init__(self, trigger: Trigger):
+        self.trigger = trigger
+        self.rows: dict[str, list[float]] = {k: [] for k in (
+            "time", "collisions_per_particle", "collisions", "temperature_translational",
+            "temperature_rotational", "density_index", "flow_index")}
+
+    def observe(self, sim) -> None:
+        o = sim.observables()
+        st = sim.state
+        density, flow = homogeneity(st.wrapped_position(), st.physical_velocity(), st.box_length)
+        for k, v in (("time", o["time"]), ("collisions_per_particle", o["collisions_per_particle"]),
+                     ("collisions", o["collisions"]), ("temperature_translational", o["temperature_translational"]),
+                     ("temperature_rotational", o["temperature_rotational"]),
+                     ("density_index", density), ("flow_index", flow)):
+            self.rows[k].append(float(v))
+
+
+def run_job(job: Job) -> dict:
+    """Run one job in this process (Taichi initialised here if it is not yet); plain data out.
+
+    A run that stops with an error (an inelastic collapse, say) returns the error and what
+    it recorded until then.
+    """
+    from ..engines import CollapseError
+    from ..run import build_simulation, init_taichi, summary_of
+    from ..scene import load_scene_text
+
+    init_taichi("cpu")
+    scene = load_scene_text(job.scene_toml, f"validate_{job.section}", list(job.overrides))
+    sim = build_simulation(scene, out_dir=None)
+    trigger = AtTimes(tuple(job.times)) if job.times else EveryCollisions(job.every_collisions)
+    recorder = Recorder(trigger)
+    sim.observers.append(recorder)
+    start = wallclock.perf_counter()
+    error = None
+    try:
+        sim.run()
+    except CollapseError as err:
+        error = str(err)
+    result = {"key": job.key, "job": job.as_dict(), "rows": recorder.rows, "error": error,
+              "wall_seconds": sim.wall_seconds, "elapsed_seconds": wallclock.perf_counter() - start}
+    if error is None:
+        summary = summary_of(sim)
+        result["summary"] = {k: summary[k] for k in (
+            "engine", "n", "collisions", "collisions_per_particle", "collisions_per_second", "ratio",
+            "energy_balance_relative_error", "stop_reason")}
+        result["summary"]["counters"] = {k: v for k, v in summary["counters"].items()
+                                         if isinstance(v, (int, float, str))}
+    return result

@@ -1,0 +1,144 @@
+"""Run the validation jobs in worker processes and write the report as results arrive.
+
+Every finished run is appended to ``OUT/runs.jsonl`` at once, and the report
+(``OUT/validation.md`` and its PNGs) is rewritten whenever a section has all its runs and at
+the end, also after an interrupt: a partly finished report keeps what it has, and
+``--resume`` reuses the runs already in ``runs.jsonl``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import datetime
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from .. import __version__
+from . import engines, figures, rates, ratio
+from .jobs import Job, run_job
+
+
+@dataclass(frozen=True)
+class Section:
+    name: str
+    jobs: Callable[[bool], list[Job]]
+    report: Callable[[list[dict], int, Path], tuple[str, str]]   # (markdown, headline)
+    minutes_full: float        # measured wall time with 2 workers on the project's 2-core machine
+
+
+SECTIONS = (
+    Section("figures", figures.jobs, figures.report, 6.0),
+    Section("initial_rates", rates.rate_jobs, rates.rate_report, 1.5),
+    Section("ratio", ratio.jobs, ratio.report, 2.0),
+    Section("enskog", rates.enskog_jobs, rates.enskog_report, 1.0),
+    Section("engines", engines.jobs, engines.report, 3.0),
+)
+SECTION_NAMES = tuple(s.name for s in SECTIONS)
+
+
+def _machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+def _load(path: Path) -> dict[str, dict]:
+    done = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[r["key"]] = r
+    return done
+
+
+def write_report(out: Path, chosen: list[Section], planned: dict[str, list[Job]], results: dict[str, dict],
+                 quick: bool, started: float, finished: bool) -> None:
+    """Write validation.md (and the sections' PNGs) from the results so far."""
+    parts = [f"# granular validate ({'quick' if quick else 'full'})", "",
+             f"granular {__version__}; {datetime.datetime.now().isoformat(timespec='seconds')}; {_machine()}; "
+             f"Taichi on the CPU, f64. {sum(len(j) for j in planned.values())} runs, "
+             f"{len(results)} finished, {(time.time() - started) / 60:.1f} min of wall time"
+             + ("." if finished else " so far (**not finished**)."), "",
+             "Reproduce: `granular validate" + (" --quick" if quick else "") + "`.", ""]
+    sections, glance = [], ["## At a glance", ""]
+    for section in chosen:
+        keys = {j.key for j in planned[section.name]}
+        mine = [results[k] for k in keys if k in results]
+        markdown, headline = section.report(mine, len(keys), out)
+        sections.append(markdown)
+        done = "" if len(mine) == len(keys) else f" ({len(mine)} of {len(keys)} runs)"
+        glance.append(f"- **{section.name}**{done}: {headline}")
+    parts += glance + [""] + sections
+    tmp = out / "validation.md.tmp"
+    tmp.write_text("\n".join(parts) + "\n")
+    tmp.replace(out / "validation.md")
+
+
+def run_validation(out: Path, quick: bool = False, workers: int | None = None,
+                   sections: list[str] | None = None, resume: bool = False) -> int:
+    """Run the chosen sections (all by default); returns the exit status (0, or 1 if interrupted)."""
+    chosen = [s for s in SECTIONS if sections is None or s.name in sections]
+    planned = {s.name: s.jobs(quick) for s in chosen}
+    workers = workers or os.cpu_count() or 1
+    out.mkdir(parents=True, exist_ok=True)
+    runs_file = out / "runs.jsonl"
+    results = _load(runs_file) if resume else {}
+    if not resume and runs_file.exists():
+        runs_file.unlink()
+    todo = [j for s in chosen for j in planned[s.name] if j.key not in results]
+    minutes = sum(s.minutes_full for s in chosen) * (2.0 / workers) * (0.15 if quick else 1.0)
+    print(f"granular validate ({'quick' if quick else 'full'}): {len(todo)} runs in "
+          f"{len(chosen)} sections on {workers} worker(s); about {minutes:.0f} min on a 2-core machine. "
+          f"Report: {out / 'validation.md'}", flush=True)
+    started = time.time()
+    remaining = {s.name: {j.key for j in planned[s.name]} - set(results) for s in chosen}
+
+    def arrived(result: dict) -> None:
+        results[result["key"]] = result
+        with runs_file.open("a") as f:
+            f.write(json.dumps(result) + "\n")
+        section = result["job"]["section"]
+        remaining[section].discard(result["key"])
+        status = "stopped: " + result["error"].split(";")[0] if result["error"] else f"{result['wall_seconds']:.1f} s"
+        print(f"  [{len(results)}/{sum(len(v) for v in planned.values())}] {section} {result['job']['group']} "
+              f"seed {result['job']['seed']}: {status}", flush=True)
+        if not remaining[section]:
+            write_report(out, chosen, planned, results, quick, started, finished=False)
+
+    interrupted = False
+    try:
+        if workers == 1:
+            for job in todo:
+                arrived(run_job(job))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+                futures = [pool.submit(run_job, job) for job in todo]
+                try:
+                    for future in cf.as_completed(futures):
+                        arrived(future.result())
+                except KeyboardInterrupt:
+                    for f in futures:
+                        f.cancel()
+                    raise
+    except KeyboardInterrupt:
+        interrupted = True
+        print("granular validate: interrupted; the report keeps the runs that finished", file=sys.stderr)
+    write_report(out, chosen, planned, results, quick, started, finished=not interrupted)
+    print(f"granular validate: wrote {out / 'validation.md'} ({len(results)} runs, "
+          f"{(time.time() - started) / 60:.1f} min)")
+    return 1 if interrupted else 0
