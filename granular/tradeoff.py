@@ -49,7 +49,7 @@ import os
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -297,7 +297,13 @@ def analyse(task: Task, settings: list[Setting], runs: list[dict]) -> dict | Non
         if keys:
             mean_curves[st.name] = dict(T=np.mean([curves[k][0] for k in keys], 0).tolist(),
                                         ratio=np.mean([curves[k][1] for k in keys], 0).tolist())
-    return dict(grid=grid.tolist(), rows=rows, per_run=per_run, noise_floor=floor,
+    # the systematic drift of a setting: its seed-mean T at the end of the grid against edmd's, and the
+    # standard error of such a difference of two means of independent seeds, from the edmd scatter
+    end = T_e[:, -1] / T_e[:, -1].mean() - 1.0
+    drift_noise = float(end.std(ddof=1) * math.sqrt(2.0 / len(end))) if len(end) > 1 else math.nan
+    for r in rows:
+        r["drift_T_end"] = mean_curves[r["setting"]]["T"][-1] / mean_curves["edmd"]["T"][-1] - 1.0
+    return dict(grid=grid.tolist(), rows=rows, per_run=per_run, noise_floor=floor, drift_noise=drift_noise,
                 recommendation=recommend(rows, floor), mean_curves=mean_curves)
 
 
@@ -318,14 +324,18 @@ def recommend(rows: list[dict], floor: dict | None) -> dict:
     if not ok:
         return dict(setting=None, why=f"no stepped setting within {FLOOR_FACTOR} x the edmd noise floor "
                                       f"({limit:.3g}) without overlaps above {OVERLAP_LIMIT:g}")
-    best = min(ok, key=lambda r: r["wall_seconds"]["median"])
+    ok.sort(key=lambda r: r["wall_seconds"]["median"])
+    best = ok[0]
     speed = edmd["wall_seconds"]["median"] / best["wall_seconds"]["median"]
+    why = (f"the fastest stepped setting whose error ({best['error_error']['mean']:.3g}) is within "
+           f"{FLOOR_FACTOR} x the edmd seed-to-seed scatter ({floor['mean']:.3g}) and whose spheres never "
+           f"overlap by more than {OVERLAP_LIMIT:g} diameters; it runs at {speed:.2g} x the speed of edmd here")
+    tied = [r["setting"] for r in ok[1:] if r["wall_seconds"]["min"] <= best["wall_seconds"]["max"]]
+    if tied:
+        why += (f". Not a clear winner: the wall-time ranges over seeds of {', '.join(tied)} overlap its own "
+                f"({best['wall_seconds']['min']:.3g} to {best['wall_seconds']['max']:.3g} s)")
     return dict(setting=best["setting"], rule=best["rule"], step_fraction=best["step_fraction"],
-                speed_against_edmd=speed,
-                why=(f"the fastest stepped setting whose error ({best['error_error']['mean']:.3g}) is within "
-                     f"{FLOOR_FACTOR} x the edmd seed-to-seed scatter ({floor['mean']:.3g}) and whose spheres "
-                     f"never overlap by more than {OVERLAP_LIMIT:g} diameters; it runs at {speed:.2f} x the "
-                     f"speed of edmd on this machine"))
+                speed_against_edmd=speed, tied=tied, why=why)
 
 
 # --------------------------------------------------------------------------- report
@@ -357,19 +367,21 @@ def write_report(out: Path, study: dict) -> None:
               "the largest of the three (the Pareto plot's axis). For a run of seed k, <...> is the mean over "
               "the edmd runs of the other seeds (leave one out), so edmd's own `error` is the seed-to-seed "
               "noise floor and every setting is scored on the same footing. `paired` is `error` against the edmd run of the same seed. "
+              "`T drift (end)`: the setting's seed-mean T at the last grid point against edmd's seed mean, "
+              f"signed (standard error of such a difference from the edmd scatter: {a['drift_noise']:.2g}). "
               "Wall time: median [min, max] over seeds, engine only.", "",
-              "| setting | wall s | M coll/s | T(s) | R/T(s) | s_stop | error | paired | violations (per coll.) "
-              "| repairs | largest overlap | Pareto |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| setting | wall s | k coll/s | T(s) | R/T(s) | s_stop | error | paired | T drift (end) "
+              "| violations (per coll.) | repairs | largest overlap | Pareto |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in a["rows"]:
         w = r["wall_seconds"]
         lines.append(f"| {r['setting']} | {w['median']:.3g} [{w['min']:.3g}, {w['max']:.3g}] | "
-                     f"{r['collisions_per_second']['median'] / 1e6:.3f} | {_pm(r['error_T'])} | "
+                     f"{r['collisions_per_second']['median'] / 1e3:.3g} | {_pm(r['error_T'])} | "
                      f"{_pm(r['error_ratio'])} | {_pm(r['error_s_stop'])} | {_pm(r['error_error'])} | "
-                     f"{_pm(r['paired_error'])} | {r['violations']} ({r['violations_per_collision']:.1e}) | "
+                     f"{_pm(r['paired_error'])} | {r['drift_T_end']:+.3f} | {r['violations']} ({r['violations_per_collision']:.1e}) | "
                      f"{r['repairs']} | {r['largest_overlap']:.1e} | {'**yes**' if r['pareto'] else ''} |")
     for m in study["missing"]:
-        lines.append(f"| {m['setting']} | not run | | | | | | | | | | |")
+        lines.append(f"| {m['setting']} | not run | | | | | | | | | | | |")
     lines += ["", "Stepped engine figures (seed means; skin and list capacity at the end of the run):", "",
               "| setting | steps | rounds/step | collisions/round | list rebuilds/step | skin | list capacity "
               "| serially replayed collisions |", "|---|---|---|---|---|---|---|---|"]
@@ -383,6 +395,17 @@ def write_report(out: Path, study: dict) -> None:
               f"({task['chunk']} collisions per particle); the engine measures it only when `advance` returns, "
               "so overlaps made and undone inside a chunk are not seen.", ""]
     lines += ["", "Missing: " + "; ".join(f"`{m['setting']}`: {m['why']}" for m in study["missing"]) + ".", ""]
+    exact = [r["paired_error"]["mean"] for r in a["rows"] if r["rule"] == "exact" and r["paired_error"]["count"]]
+    if exact:
+        chaos = float(np.mean(exact))
+        worse = [f"{r['setting']} ({r['paired_error']['mean']:.2g})" for r in a["rows"]
+                 if r["rule"] == "mutual" and r["paired_error"]["count"] and r["paired_error"]["mean"] > 1.5 * chaos]
+        lines += [f"Paired errors of the exact rule (mean {chaos:.2g}) are chaos alone: the same start and an exact "
+                  "engine, decorrelated by round-off. A setting well above that is systematically off: "
+                  + (", ".join(worse) if worse else "none here") + ".", ""]
+    if a["noise_floor"] is not None:
+        lines += [f"An `error` below the edmd noise floor ({a['noise_floor']['mean']:.2g}) is not better than exact, "
+                  "only luckier: where the Pareto front passes below the floor it is drawn through noise.", ""]
     rec = a["recommendation"]
     lines += ["## Recommended stepped default", ""]
     if rec["setting"] is None:
@@ -432,7 +455,6 @@ def write_figure(out: Path, study: dict) -> None:
     ax.legend(fontsize=8)
     grid = np.array(a["grid"])
     ref = np.array(a["mean_curves"]["edmd"]["T"])
-    ratio_ref = np.array(a["mean_curves"]["edmd"]["ratio"])
     cmap = plt.get_cmap("viridis")
     fractions = sorted({r["step_fraction"] for r in a["rows"] if r["step_fraction"] is not None})
     for r in a["rows"]:
@@ -445,10 +467,8 @@ def write_figure(out: Path, study: dict) -> None:
         ax_t.plot(grid, np.array(curve["T"]) / ref - 1.0, label=r["setting"], **style)
         ax_r.plot(grid, curve["ratio"], label=r["setting"], **style)
     t = study["task"]
-    _, R_th = theory.temperatures_vs_collisions(grid, t["normal_restitution"], t["tangential_restitution"],
-                                               t["inertia_factor"], 1.0, 1.0)
-    T_th, _ = theory.temperatures_vs_collisions(grid, t["normal_restitution"], t["tangential_restitution"],
-                                               t["inertia_factor"], 1.0, 1.0)
+    T_th, R_th = theory.temperatures_vs_collisions(grid, t["normal_restitution"], t["tangential_restitution"],
+                                                   t["inertia_factor"], 1.0, 1.0)
     ax_r.plot(grid, R_th / T_th, color="0.6", ls=":", label="theory (Maxwellian)")
     ax_t.set_xlabel("collisions per particle s")
     ax_t.set_ylabel("<T(s)> / <T(s)>_edmd - 1 (seed means)")
@@ -468,14 +488,20 @@ def write_figure(out: Path, study: dict) -> None:
 # --------------------------------------------------------------------------- the study
 
 
-TASK_NOTE = (
-    "Why this task: e = 0.9, beta = 0 (rough, translation and rotation exchange energy) cools by 10^3 in "
-    "about 40 collisions per particle. At phi = 0.1 the stepped engine's Verlet lists last several steps "
-    "(at phi = 0.01 they are rebuilt every step and stepped is hopeless); the cost is that a box of "
-    "N = 10^4 at phi = 0.1 (edge 37) is about twice the critical size L_c ~ 17 of physics.md, so slow "
-    "shear modes grow late in the run (a scaled amplitude growing by roughly (T0/T)^0.4, about 16). That "
-    "changes T(s) a little in every engine alike and widens the seed-to-seed scatter, but does not bias "
-    "the comparison, since every engine starts from the same states. No TC model: no collapse at e = 0.9.")
+def task_note(task: Task) -> str:
+    """Why the task is what it is (for the report)."""
+    L = task.box_length()
+    return (
+        "Why this task: e = 0.9, beta = 0 (rough: translation and rotation exchange energy) cools by 10^3 in "
+        "about 40 collisions per particle, without the TC model (no collapse at e = 0.9). phi = 0.1 rather than "
+        "a dilute 0.01, where stepped is far slower (each step's list rebuild and rounds serve ten times fewer "
+        f"collisions). The price: this box (edge {L:.3g}) is {L / 17:.1f} times the critical size L_c ~ 17 "
+        "of physics.md (e = 0.9, beta = 0, phi = 0.1), so it does not stay homogeneous to the end: R/T(s) leaves "
+        "the homogeneous plateau (about 0.55) after s ~ 20 and keeps falling (most likely the shear and "
+        "clustering instability; the density field was not looked at). That "
+        "is the same physics for every engine, each started from the same states, so the comparison holds, but "
+        "late s is a harder and noisier test than a homogeneous gas; a homogeneous variant needs N ~ 1000 at "
+        "phi = 0.1, or a lower phi.")
 
 
 def _task_for(quick: bool, n: int | None, temperature_ratio: float | None) -> Task:
@@ -488,7 +514,15 @@ def _task_for(quick: bool, n: int | None, temperature_ratio: float | None) -> Ta
 
 
 def _machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Taichi CPU, f64"
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores, Taichi CPU, f64"
 
 
 def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, seeds: int | None = None,
@@ -502,7 +536,7 @@ def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, see
     seed_list = list(range(1, (seeds or (2 if quick else 3)) + 1))
     workers = workers or os.cpu_count() or 1
     study = dict(mode="quick" if quick else "full", version=__version__, task=asdict(task),
-                 box_length=task.box_length(), task_note=TASK_NOTE, machine=_machine(), workers=workers,
+                 box_length=task.box_length(), task_note=task_note(task), machine=_machine(), workers=workers,
                  shared_machine=shared_machine, seeds=seed_list, settings=[s.name for s in settings],
                  missing=MISSING, runs=[], analysis=None, started=time.strftime("%Y-%m-%d %H:%M:%S"))
     # slowest first (small steps), edmd early so that a study cut short can still be analysed
