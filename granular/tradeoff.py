@@ -31,8 +31,8 @@ overlap (largest over all chunk ends, in diameters) come from the stepped engine
 
 Wall time is the engine's ``advance`` calls only (kernels are compiled before, in a warm-up
 per worker). Runs go to parallel worker processes (spawn, Taichi initialised once in each);
-``OUT/tradeoff.json`` is rewritten after every finished run, so a study cut short keeps what it
-has. Outputs: ``tradeoff.json``, ``tradeoff.md`` (the table and the recommended default),
+``OUT/tradeoff.json`` and ``OUT/tradeoff.md`` are rewritten after every finished run, so a study
+cut short keeps what it has. Outputs: ``tradeoff.json``, ``tradeoff.md`` (the table and the recommended default),
 ``tradeoff.png`` (error against wall time, log-log, with the Pareto front; the T(s) deviations;
 the R/T(s) curves).
 
@@ -549,6 +549,7 @@ def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, see
         study["analysis"] = analyse(task, settings, study["runs"])
         study["elapsed_seconds"] = time.perf_counter() - start
         (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
+        write_report(out, study)  # the figure only at the end
         print(f"  {result['setting']:22s} seed {result['seed']}: {result['wall_seconds']:7.2f} s, "
               f"{result['collisions']} collisions, s_stop {result['s_stop']:.3f}, "
               f"violations {result['violations']}, repairs {result['repairs']}", flush=True)
