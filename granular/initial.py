@@ -18,18 +18,26 @@ from .theory import box_length
 
 FCC_BASIS = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
 MIN_GAP = 1.001  # nearest-neighbour lattice distance at least 1.001 diameters
+ROOMY_GAP = 1.1  # ... and at least 1.1 where a lattice with enough sites allows it
 
 
 def lattice_cells(n: int, packing_fraction: float) -> int | None:
-    """FCC cells per box edge for the start (4 m^3 >= n sites, about twice n where there is
-    room, nearest neighbours at least MIN_GAP apart), or None if no such lattice exists:
-    near phi = 0.5 only n close to 4 m^3 (256, 500, 864, ...) fits."""
+    """FCC cells per box edge for the start, or None if no lattice fits: 4 m^3 >= n sites,
+    about twice n where there is room (random vacancies), nearest neighbours ROOMY_GAP apart
+    where that leaves enough sites, else at least MIN_GAP (near phi = 0.5 only n close to
+    4 m^3 = 256, 500, 864, ... fits).
+
+    More sites than that in a dense box would put neighbours almost in contact: a lattice at
+    phi = 0.45 with twice n sites has gaps of 0.0015 diameters, and the melt hardly moves such
+    spheres (its collision rate stayed 35 times Enskog's after 27 collisions per particle).
+    """
     L = box_length(n, packing_fraction)
     m_min = math.ceil((n / 4.0) ** (1.0 / 3.0) - 1e-9)
     m_max = math.floor(L / (math.sqrt(2.0) * MIN_GAP))
     if m_min > m_max:
         return None
-    return min(m_max, max(m_min, round((2.0 * n / 4.0) ** (1.0 / 3.0))))
+    m_roomy = math.floor(L / (math.sqrt(2.0) * ROOMY_GAP))
+    return max(m_min, min(m_max, m_roomy, round((2.0 * n / 4.0) ** (1.0 / 3.0))))
 
 
 def lattice_positions(n: int, packing_fraction: float, rng: np.random.Generator) -> np.ndarray:
@@ -68,10 +76,11 @@ def maxwellian(n: int, temperature: float, rng: np.random.Generator, zero_mean: 
 def melt_collisions(scene) -> float:
     """Collisions per particle of melting: the scene's value, else max(3, 60 phi).
 
-    After melting, dense starts need time for their structure to relax: at phi = 0.4 the
-    collision rate of an elastic gas is still 50 % above Enskog's over the 5 collisions per
-    particle after a melt of 3, 12 % over the next 5, and within its noise after that
-    (``granular validate``, section enskog); dilute starts are relaxed after 3.
+    Dense starts need time for their structure to relax: after a melt of 3 collisions per
+    particle the collision rate of an elastic gas at phi = 0.45 (N = 10^4) is 16 % below
+    Enskog's over the next 4 and within 2 % only after 12 more; after the default melt (27)
+    it is within 2 % from the start. Dilute starts are relaxed after 3 (``granular
+    validate``, section enskog, measures the rate after the default melt).
     """
     given = scene.initial.melt_collisions_per_particle
     return given if given is not None else max(3.0, 60.0 * scene.system.packing_fraction)
