@@ -1,4 +1,5 @@
-"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine.
+"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine,
+``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run.
@@ -78,12 +79,47 @@ def _stress(args) -> int:
     return 0 if all(o.passed for o in outcomes) else 1
 
 
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="kernel throughput against N and phi, and the cost of each optional feature",
+                       description="Time both engines on this machine and write bench.json, bench.md and "
+                                   "throughput.png.")
+    p.add_argument("--quick", action="store_true", help="a reduced grid (a few minutes)")
+    p.add_argument("--out", type=Path, default=Path("renders") / "bench", help="report folder")
+    p.add_argument("--only", dest="sections", nargs="+", metavar="SECTION",
+                   help="run only these sections: throughput, features")
+    p.add_argument("--repeats", type=int, help="timed repeats per measurement (default 5 edmd / 3 stepped, "
+                                               "quick 3 / 2)")
+
+
+def _bench(args) -> int:
+    from .bench import SECTIONS, run_bench
+
+    unknown = [s for s in (args.sections or []) if s not in SECTIONS]
+    if unknown:
+        print(f"granular: error: unknown bench section {unknown[0]!r}; sections: {', '.join(SECTIONS)}",
+              file=sys.stderr)
+        return 2
+    if args.repeats is not None and args.repeats < 1:
+        print(f"granular: error: --repeats must be at least 1, got {args.repeats}", file=sys.stderr)
+        return 2
+    if args.out.exists() and not args.out.is_dir():
+        print(f"granular: error: --out {args.out} exists and is not a folder", file=sys.stderr)
+        return 2
+    try:
+        run_bench(args.out, quick=args.quick, sections=args.sections, repeats=args.repeats)
+    except KeyboardInterrupt:
+        print(f"granular: interrupted; {args.out}/bench.json keeps what was measured", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
     _add_stress(sub)
+    _add_bench(sub)
     from .render import rerender
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
@@ -94,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         return rerender.run(args)
     if args.command == "stress":
         return _stress(args)
+    if args.command == "bench":
+        return _bench(args)
     parser.print_help()
     return 2
 

@@ -1,0 +1,644 @@
+"""``granular bench``: how fast the kernels run on this machine (issue 5, points 2 and 5).
+
+Sections (``--only`` picks some):
+
+* ``throughput`` -- collisions per second of both engines, and particle-steps per second of
+  ``stepped``, against N at one packing fraction and against phi at one N. The gas is
+  elastic and rough (``e = 1, beta = 1``: spins on, energy conserved), so it stays
+  homogeneous and stationary while it is timed; ``stepped`` uses the scene defaults
+  (``rule = "exact"``, step 0.25 mean free times, automatic skin).
+* ``features`` -- the cost of each optional feature (spins, Walton friction, TC, snapshots,
+  rendering) with it off, compiled in (or present) but idle, and on, against an elastic
+  smooth gas. Spin, friction and TC code is switched at compile time (``RuleFlags``); the
+  idle column keeps the code but makes it change nothing (``beta = -1`` with the spin code
+  compiled, ``mu = 1e12`` so that Walton's beta is always ``beta0``, ``t_c = 0``), so the
+  ratio idle / off is what compiling it away saves. The variants of one feature are timed
+  interleaved, repeat by repeat, so that a neighbour's load hits all of them alike.
+
+Timing rules: every engine is built (which compiles its kernels) and advanced a warm-up of
+collisions before anything is timed; a repeat times ``engine.advance`` over a fixed number of
+collisions (and, for the observer features, the observers' own work at their schedule);
+each figure is the median over repeats, with min and max. The initial state (lattice and
+melt) is made outside the timings.
+
+Outputs in ``--out`` (default ``renders/bench``): ``bench.json`` (the machine, the plan, every
+repeat of every measurement), ``bench.md`` (tables) and ``throughput.png``, all rewritten
+after each measurement, so an interrupted run keeps what it measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import json
+import math
+import os
+import platform
+import shutil
+import statistics
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .scene import Scene, load_scene_text, scene_text
+
+SECTIONS = ("throughput", "features")
+IDLE = 1e12  # collisions per particle between firings of an observer that is present but idle
+
+
+# --------------------------------------------------------------------------- the plan
+@dataclass(frozen=True)
+class Plan:
+    """What is measured, and how much work each repeat times (collisions; at least one per
+    particle)."""
+
+    repeats: int = 5
+    repeats_stepped: int = 3
+    phi_fixed: float = 0.1                     # the N grid's packing fraction
+    n_fixed: int = 32_000                      # the phi grid's N (4 * 20^3: FCC start up to phi = 0.5)
+    edmd_n: tuple[int, ...] = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
+    stepped_n: tuple[int, ...] = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
+    edmd_phi: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
+    stepped_phi: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
+    edmd_work: int = 500_000                   # collisions per timed repeat (or N/2 if more)
+    stepped_work: int = 50_000
+    warmup_collisions_per_particle: float = 0.2
+    features_n: int = 32_000
+    features_phi: float = 0.1
+    features_stepped: bool = True              # also time the rule features with stepped
+    snapshot_every: float = 5.0                # collisions per particle between snapshots
+    frame_every: float = 1.0                   # collisions per particle between frames
+    frame_size: tuple[int, int] = (1280, 720)
+    movie: bool = True
+    left_out: tuple[str, ...] = ()
+
+    def scaled(self, repeats: int | None) -> "Plan":
+        """The plan with ``--repeats`` applied to both engines."""
+        if repeats is None:
+            return self
+        return dataclasses.replace(self, repeats=repeats, repeats_stepped=repeats)
+
+
+FULL = Plan(left_out=(
+    "`stepped` is timed with the scene defaults only (rule exact, step 0.25 mean free times, automatic "
+    "skin); other rules and step lengths, with their errors, belong to the trade-off benchmark",
+    "the observer features (snapshots, rendering) are timed with `edmd` only: an observer's cost does not "
+    "depend on the engine"))
+QUICK = Plan(repeats=3, repeats_stepped=2, n_fixed=10_000, edmd_n=(1_000, 10_000, 100_000),
+             stepped_n=(1_000, 10_000, 100_000), edmd_phi=(0.05, 0.25, 0.45), stepped_phi=(0.05, 0.25, 0.45),
+             edmd_work=200_000, stepped_work=20_000, features_n=10_000,
+             left_out=("--quick: N = 3e3, 3e4, 3e5 and 1e6, and 6 of the 9 packing fractions, are left out; "
+                       "the phi grid is at N = 10 000 instead of 32 000, the features at N = 10 000",
+                       *FULL.left_out))
+
+
+def plan_for(quick: bool, repeats: int | None = None) -> Plan:
+    return (QUICK if quick else FULL).scaled(repeats)
+
+
+# --------------------------------------------------------------------------- figures
+def spread(values: list[float]) -> dict:
+    """Median, min, max and (max - min) / median of the repeats."""
+    med = statistics.median(values)
+    return {"values": list(values), "median": med, "min": min(values), "max": max(values),
+            "relative_spread": (max(values) - min(values)) / med if med > 0 else math.nan}
+
+
+@dataclass
+class Measurement:
+    """One engine on one gas, timed over repeats."""
+
+    section: str
+    engine: str
+    n: int
+    packing_fraction: float
+    label: str = ""
+    feature: str = ""
+    variant: str = ""                    # features: off | idle | on
+    settings: dict = field(default_factory=dict)
+    wall_seconds: list[float] = field(default_factory=list)
+    collisions: list[int] = field(default_factory=list)
+    steps: list[int] = field(default_factory=list)
+    observations: list[int] = field(default_factory=list)
+
+    def rate(self) -> dict:
+        return spread([c / w for c, w in zip(self.collisions, self.wall_seconds)])
+
+    def particle_steps(self) -> dict | None:
+        if self.engine != "stepped":
+            return None
+        return spread([s * self.n / w for s, w in zip(self.steps, self.wall_seconds)])
+
+    def to_json(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["repeats"] = len(self.wall_seconds)
+        out["collisions_per_second"] = self.rate()
+        ps = self.particle_steps()
+        if ps is not None:
+            out["particle_steps_per_second"] = ps
+        return out
+
+
+# --------------------------------------------------------------------------- the machine
+def machine() -> dict:
+    """CPU, cores, OS, Python, Taichi (Taichi must be initialised)."""
+    import taichi as ti
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cfg = ti.lang.impl.current_cfg()
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "cores_usable": usable,
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "taichi": ".".join(str(x) for x in ti.__version__),
+        "arch": str(cfg.arch).split(".")[-1],
+        "cpu_max_num_threads": int(getattr(cfg, "cpu_max_num_threads", 0)),
+        "precision": "f64",
+        "load_average_at_start": list(os.getloadavg()),
+    }
+
+
+# --------------------------------------------------------------------------- gases and engines
+def gas(n: int, phi: float, e: float, beta: float, extra: str = "", sections: str = "") -> Scene:
+    """A checked scene: T(0) = R(0) = 1, ``extra`` into [collision], ``sections`` appended."""
+    text = scene_text(n, phi, e, beta, until="until_collisions_per_particle = 1.0", extra=extra) + sections
+    return load_scene_text(text, f"bench_n{n}_phi{phi:g}")
+
+
+def fresh_state(template):
+    """A copy of a state, so that every variant starts from the same spheres."""
+    from .state import State
+
+    arrays = [template.wrapped_position(), template.physical_velocity(), template.physical_spin()]
+    return State.from_numpy(*arrays, template.box_length, template.inertia_factor)
+
+
+def equilibrate(scene: Scene, state, tolerance: float = 0.1, window: float = 2.0,
+                most: float = 300.0) -> dict:
+    """Run the (elastic) gas with ``edmd`` until its collision rate, over windows of ``window``
+    collisions per particle, is within ``tolerance`` of Enskog's; at most ``most`` collisions per
+    particle. The start of make_initial_state (a lattice melted by a few collisions per
+    particle) is far from it at high phi: its neighbours are so close that at phi = 0.45 the
+    rate starts tens of times above Enskog's, and a rate measured there would be of a
+    rattling lattice, not of the fluid. Not timed. Returns the rate / Enskog reached."""
+    from . import theory
+    from .engines import make_engine
+
+    eng = make_engine("edmd", state, scene)
+    n, phi = state.n, scene.system.packing_fraction
+    while True:
+        c0, t0 = eng.collisions, eng.time
+        eng.advance(until_collisions=c0 + max(1, round(window * n / 2)))
+        rate = 2.0 * (eng.collisions - c0) / n / (eng.time - t0)
+        ratio = rate * theory.mean_free_time(phi, eng.temperatures()[0])
+        if abs(ratio - 1.0) < tolerance or eng.collisions_per_particle >= most:
+            return {"collision_rate_over_enskog": ratio, "collisions_per_particle": eng.collisions_per_particle,
+                    "equilibrated": abs(ratio - 1.0) < tolerance}
+
+
+def build_engine(kind: str, state, scene: Scene, rough: bool | None = None):
+    """The engine a scene asks for; ``rough=True`` compiles the spin code in regardless."""
+    from .collision import RuleFlags
+    from .engines import make_engine
+
+    if rough is None:
+        return make_engine(kind, state, scene)
+    c = scene.collision
+    common = dict(state=state, normal_restitution=c.normal_restitution,
+                  tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
+                  rescale_factor=scene.engine.rescale_factor,
+                  rule=RuleFlags(rough=rough, friction=c.friction is not None, tc=c.tc is not None))
+    if kind == "edmd":
+        from .engines.edmd import EventDrivenEngine
+        return EventDrivenEngine(**common)
+    from .engines.stepped import SteppedEngine
+    return SteppedEngine(**common, settings=scene.engine)
+
+
+class TimedRun:
+    """An engine and its observers, advanced by whole repeats (the loop of Simulation.run,
+    without its forced first and last look, so a repeat times only the scheduled work)."""
+
+    def __init__(self, scene: Scene, engine, observers=()):
+        self.scene, self.engine, self.state = scene, engine, engine.state
+        self.observers = list(observers)
+        self._observables = None
+        self.seen = 0
+
+    # what observers read
+    @property
+    def ratio_theory(self) -> float:
+        from . import theory
+
+        c, k = self.scene.collision, self.scene.system.inertia_factor
+        return theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, k)
+
+    def observables(self) -> dict:
+        if self._observables is None:
+            self._observables = self.engine.observables()
+        return self._observables
+
+    def advance(self, collisions: int) -> tuple[float, int, int]:
+        """Advance by at least ``collisions``; returns (wall seconds, collisions, steps)."""
+        eng = self.engine
+        c0, s0 = eng.collisions, eng.counters().get("steps", 0)
+        stop = c0 + collisions
+        start = time.perf_counter()
+        while eng.collisions < stop:
+            target = stop
+            for obs in self.observers:
+                s_next = obs.trigger.pending()[1]
+                if math.isfinite(s_next):
+                    target = min(target, math.ceil(s_next * eng.state.n / 2 - 1e-9))
+            eng.advance(until_collisions=max(target, eng.collisions + 1))
+            self._observables = None
+            now, s = eng.time, eng.collisions_per_particle
+            for obs in self.observers:
+                if obs.trigger.due(now, s):
+                    obs.observe(self)
+                    obs.trigger.passed(now, s)
+                    self.seen += 1
+        wall = time.perf_counter() - start
+        return wall, eng.collisions - c0, eng.counters().get("steps", 0) - s0
+
+    def close(self) -> None:
+        for obs in self.observers:
+            obs.close()
+
+
+def work(plan: Plan, kind: str, n: int) -> int:
+    """Collisions per timed repeat: the plan's figure, or one collision per particle if more."""
+    return max(plan.edmd_work if kind == "edmd" else plan.stepped_work, n // 2)
+
+
+def warm_up(run: TimedRun, plan: Plan) -> None:
+    """JIT and caches: one advance before anything is timed, and one observation by every
+    observer that is meant to act (this compiles the render kernels and opens the movie)."""
+    run.advance(max(1, int(plan.warmup_collisions_per_particle * run.state.n / 2)))
+    if run.seen == 0:
+        for obs in run.observers:
+            if obs.trigger.pending()[1] < IDLE:
+                obs.observe(run)
+
+
+def time_repeats(runs: list[tuple[TimedRun, Measurement]], repeats: int, plan: Plan, report: "Report") -> None:
+    """Warm up each run, then time them interleaved, repeat by repeat."""
+    for run, _ in runs:
+        warm_up(run, plan)
+    for _ in range(repeats):
+        for run, m in runs:
+            seen = run.seen
+            wall, coll, steps = run.advance(work(plan, m.engine, m.n))
+            m.wall_seconds.append(wall)
+            m.collisions.append(coll)
+            m.steps.append(steps)
+            m.observations.append(run.seen - seen)
+    for run, m in runs:
+        m.settings["counters"] = run.engine.counters()  # since the engine was built, warm-up included
+        report.add(m)
+
+
+# --------------------------------------------------------------------------- sections
+def throughput_points(plan: Plan) -> list[tuple[str, int, float, str]]:
+    """(engine, N, phi, grid), the two engines of one gas next to each other."""
+    pts = []
+    for grid, values in (("n", sorted(set(plan.edmd_n) | set(plan.stepped_n))),
+                         ("phi", sorted(set(plan.edmd_phi) | set(plan.stepped_phi)))):
+        for v in values:
+            n, phi = (v, plan.phi_fixed) if grid == "n" else (plan.n_fixed, v)
+            for kind, grid_values in (("edmd", plan.edmd_n if grid == "n" else plan.edmd_phi),
+                                      ("stepped", plan.stepped_n if grid == "n" else plan.stepped_phi)):
+                if v in grid_values:
+                    pts.append((kind, n, phi, grid))
+    return pts
+
+
+def run_throughput(plan: Plan, report: "Report") -> None:
+    from .initial import make_initial_state
+
+    report.data["throughput"]["gas"] = ("elastic rough, e = 1, beta = 1, k = 0.4, T(0) = R(0) = 1 "
+                                       "(spins on; energy conserved, so the gas stays homogeneous)")
+    template, key, start = None, None, {}
+    for kind, n, phi, grid in throughput_points(plan):
+        scene = gas(n, phi, 1.0, 1.0)
+        if key != (n, phi):  # both engines start from the same equilibrated spheres
+            template, key = None, None
+            gc.collect()
+            template, key = make_initial_state(scene), (n, phi)
+            start = equilibrate(scene, template)
+        eng = build_engine(kind, fresh_state(template), scene)
+        settings = {"grid": grid, "collisions_per_repeat": work(plan, kind, n), "start": start}
+        if kind == "stepped":
+            settings |= {"rule": eng.resolution, "step_fraction": eng.step_fraction}
+        m = Measurement("throughput", kind, scene.system.n, phi, label=f"{kind} N={n} phi={phi:g}",
+                        settings=settings)
+        run = TimedRun(scene, eng)
+        time_repeats([(run, m)], plan.repeats if kind == "edmd" else plan.repeats_stepped, plan, report)
+        report.say(f"throughput {m.label:28s} {m.rate()['median'] / 1e6:8.4f} M collisions/s"
+                   + (f", {m.particle_steps()['median'] / 1e6:8.3f} M particle-steps/s" if kind == "stepped" else ""))
+        report.write()
+        del run, eng
+        gc.collect()
+
+
+def feature_variants(plan: Plan) -> list[tuple[str, str, str, Scene, dict]]:
+    """(feature, variant, what it is, scene, options) for every row of the cost table;
+    options: ``rough`` (compile the spin code in), ``snapshots`` (collisions per particle
+    between snapshots)."""
+    n, phi = plan.features_n, plan.features_phi
+    smooth = gas(n, phi, 1.0, -1.0)
+    rough = gas(n, phi, 1.0, 1.0)
+    w, h = plan.frame_size
+
+    def render(every: float) -> Scene:
+        return gas(n, phi, 1.0, -1.0, sections=(
+            f"\n[render]\nwidth = {w}\nheight = {h}\nschedule = \"collisions\"\n"
+            f"every_collisions_per_particle = {every:g}\nmovie = {str(plan.movie).lower()}\n"))
+
+    return [
+        ("spins", "off", "beta = -1, spin code compiled out", smooth, {}),
+        ("spins", "idle", "beta = -1, spin code compiled in", smooth, {"rough": True}),
+        ("spins", "on", "beta = +1 (elastic rough)", rough, {}),
+        ("friction", "off", "beta = +1, no friction", rough, {}),
+        ("friction", "idle", "beta0 = +1, mu = 1e12 (Walton's beta is always beta0)",
+         gas(n, phi, 1.0, 1.0, extra="friction = 1e12"), {}),
+        ("friction", "on", "beta0 = +1, mu = 0.1", gas(n, phi, 1.0, 1.0, extra="friction = 0.1"), {}),
+        ("tc", "off", "beta = -1, no TC", smooth, {}),
+        ("tc", "idle", "t_c = 0 (bookkeeping on, never elastic)", gas(n, phi, 1.0, -1.0, extra="tc = 0.0"), {}),
+        ("tc", "on", "t_c = 0.01 (e = 1: only the bookkeeping differs)",
+         gas(n, phi, 1.0, -1.0, extra="tc = 0.01"), {}),
+        ("snapshots", "off", "no [snapshots]", smooth, {}),
+        ("snapshots", "idle", "snapshot observer present, never due", smooth, {"snapshots": IDLE}),
+        ("snapshots", "on", f"H5MD frame every {plan.snapshot_every:g} collisions per particle", smooth,
+         {"snapshots": plan.snapshot_every}),
+        ("rendering", "off", "no [render]", smooth, {}),
+        ("rendering", "idle", "frame observer present, never due", render(IDLE), {}),
+        ("rendering", "on", f"{w}x{h} frame{' + H.264 movie' if plan.movie else ''} every "
+         f"{plan.frame_every:g} collisions per particle", render(plan.frame_every), {}),
+    ]
+
+
+def observers_for(scene: Scene, options: dict, scratch: Path, tag: str) -> list:
+    """The snapshot and frame observers a variant asks for, past their firing at t = 0."""
+    from .triggers import EveryCollisions
+
+    out = []
+    if "snapshots" in options:
+        from .observers.snapshots import Snapshots
+
+        out.append(Snapshots(scratch / f"{tag}.h5md", scene, EveryCollisions(options["snapshots"]),
+                             scene.system.n))
+    if scene.render is not None:
+        from .render.observer import FrameObserver
+
+        out.append(FrameObserver(scene, scene.render, scratch / tag))
+    for obs in out:
+        obs.trigger.passed(0.0, 0.0)
+    return out
+
+
+def run_features(plan: Plan, report: "Report") -> None:
+    from .initial import make_initial_state
+
+    scratch = report.out / "features_scratch"  # snapshot files and movies, removed at the end
+    scratch.mkdir(parents=True, exist_ok=True)
+    report.data["features"]["gas"] = (f"elastic smooth, e = 1, beta = -1, N = {plan.features_n}, "
+                                      f"phi = {plan.features_phi:g}, T(0) = R(0) = 1")
+    try:
+        variants = feature_variants(plan)
+        template = make_initial_state(variants[0][3])
+        report.data["features"]["start"] = equilibrate(variants[0][3], template)
+        engines = ["edmd"] + (["stepped"] if plan.features_stepped else [])
+        for feature in dict.fromkeys(v[0] for v in variants):
+            for kind in engines:
+                if kind == "stepped" and feature in ("snapshots", "rendering"):
+                    continue  # an observer costs the same whatever the engine
+                runs = []
+                try:
+                    for f, variant, what, scene, options in variants:
+                        if f != feature:
+                            continue
+                        eng = build_engine(kind, fresh_state(template), scene, rough=options.get("rough"))
+                        obs = observers_for(scene, options, scratch, f"{feature}_{variant}_{kind}")
+                        m = Measurement("features", kind, scene.system.n, scene.system.packing_fraction,
+                                        label=what, feature=feature, variant=variant,
+                                        settings={"collisions_per_repeat": work(plan, kind, scene.system.n)})
+                        runs.append((TimedRun(scene, eng, obs), m))
+                    time_repeats(runs, plan.repeats if kind == "edmd" else plan.repeats_stepped, plan, report)
+                finally:
+                    for run, _ in runs:
+                        run.close()
+                base = runs[0][1].rate()["median"]
+                report.say(f"features {feature:10s} {kind:8s} " + ", ".join(
+                    f"{m.variant} {m.rate()['median'] / 1e6:.4f} M/s ({m.rate()['median'] / base:.3f})"
+                    for _, m in runs))
+                report.write()
+                del runs
+                gc.collect()
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def throughput_figure(measurements: list[dict], mc: dict, path: Path) -> None:
+    """Rate against N (log-log) and against phi (log y), medians with min-max bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    series = (("edmd", "collisions_per_second", "edmd: collisions/s", "C0", "o-"),
+              ("stepped", "collisions_per_second", "stepped (exact): collisions/s", "C1", "s-"),
+              ("stepped", "particle_steps_per_second", "stepped (exact): particle-steps/s", "C1", "s--"))
+    for ax, grid, xkey, xlabel in ((axes[0], "n", "n", "N (spheres)"),
+                                   (axes[1], "phi", "packing_fraction", "packing fraction phi")):
+        rows = [m for m in measurements if m["settings"]["grid"] == grid]
+        for engine, key, label, colour, style in series:
+            pts = sorted((m[xkey], m[key]) for m in rows if m["engine"] == engine and key in m)
+            if not pts:
+                continue
+            x = np.array([p[0] for p in pts], dtype=float)
+            med = np.array([p[1]["median"] for p in pts])
+            err = np.array([[p[1]["median"] - p[1]["min"] for p in pts], [p[1]["max"] - p[1]["median"] for p in pts]])
+            ax.errorbar(x, med, yerr=err, fmt=style, color=colour, label=label, capsize=3, ms=5,
+                        mfc="white" if "particle" in key else colour)
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("per second (median, min-max over repeats)")
+        ax.grid(True, which="both", alpha=0.3)
+        if rows:
+            other = rows[0]["packing_fraction"] if grid == "n" else rows[0]["n"]
+            ax.set_title(f"against N at phi = {other:g}" if grid == "n" else f"against phi at N = {other}")
+        if grid == "n":
+            ax.set_xscale("log")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle(f"granular bench: elastic rough gas (e = 1, beta = 1); {mc['cpu']}, "
+                 f"{mc['cores_usable']} cores, Taichi {mc['taichi']} {mc['arch']}, {mc['precision']}", fontsize=9)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+# --------------------------------------------------------------------------- the report
+class Report:
+    """bench.json, bench.md and throughput.png, rewritten after every measurement."""
+
+    def __init__(self, out: Path, plan: Plan, quick: bool, sections: tuple[str, ...], echo: bool = True):
+        self.out, self.plan, self.echo = out, plan, echo
+        self._plotted = 0
+        self.started = time.time()
+        self.data = {
+            "command": "granular bench" + (" --quick" if quick else ""),
+            "version": __version__,
+            "status": "running",
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.started)),
+            "wall_seconds": 0.0,
+            "sections": list(sections),
+            "machine": machine(),
+            "plan": dataclasses.asdict(plan),
+            "timing": "after JIT warm-up; median over repeats of engine.advance (and the observers' "
+                      "scheduled work); the initial state is made, and equilibrated with edmd until its "
+                      "collision rate is within 10 % of Enskog's, outside the timings",
+        }
+        for s in sections:
+            self.data[s] = {"measurements": []}
+
+    def say(self, line: str) -> None:
+        if self.echo:
+            print(line, flush=True)
+
+    def add(self, m: Measurement) -> None:
+        self.data[m.section]["measurements"].append(m.to_json())
+
+    def write(self, finished: bool = False) -> None:
+        self.data["wall_seconds"] = time.time() - self.started
+        if finished:
+            self.data["status"] = "complete"
+            self.data["machine"]["load_average_at_end"] = list(os.getloadavg())
+        self.out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(self.out / "bench.json", json.dumps(self.data, indent=1, default=float) + "\n")
+        _atomic_write(self.out / "bench.md", markdown(self.data))
+        done = len(self.data["throughput"]["measurements"]) if "throughput" in self.data else 0
+        if done and done != self._plotted:  # redraw only when there is something new (a second or more)
+            self._plotted = done
+            throughput_figure(self.data["throughput"]["measurements"], self.data["machine"],
+                              self.out / "throughput.png")
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _m(x: float) -> str:
+    return f"{x / 1e6:.3f}"
+
+
+def _pm(s: dict) -> str:
+    return f"{_m(s['median'])} ({_m(s['min'])}-{_m(s['max'])})"
+
+
+def markdown(data: dict) -> str:
+    mc = data["machine"]
+    lines = [f"# {data['command']} ({data['status']}, {data['wall_seconds'] / 60:.1f} min)", "",
+             f"Machine: {mc['cpu']}, {mc['cores_usable']} of {mc['cores']} cores usable, {mc['os']}; "
+             f"Python {mc['python']}, Taichi {mc['taichi']} on {mc['arch']}, {mc['precision']}; "
+             f"load average at start {mc['load_average_at_start'][0]:.2f}"
+             + (f", at end {mc['load_average_at_end'][0]:.2f}" if "load_average_at_end" in mc else "") + ".", "",
+             f"Timings: {data['timing']}. Figures are medians (min-max) over the repeats, in millions per second.",
+             ""]
+    for note in data["plan"].get("left_out") or ():
+        lines += [f"Left out: {note}", ""]
+    if "throughput" in data:
+        ms = data["throughput"]["measurements"]
+        lines += ["## Throughput", "", f"Gas: {data['throughput'].get('gas', '')}. `stepped`: rule exact, "
+                  "step 0.25 mean free times, automatic skin. Particle-steps = steps x N.", ""]
+        for grid, title in (("n", "against N"), ("phi", "against phi")):
+            rows = sorted((m for m in ms if m["settings"]["grid"] == grid),
+                          key=lambda m: (m["engine"], m["n"], m["packing_fraction"]))
+            if not rows:
+                continue
+            lines += [f"### {title}", "",
+                      "| engine | N | phi | M collisions/s | M particle-steps/s | collisions per repeat | repeats "
+                      "| start: rate / Enskog |",
+                      "|---|---|---|---|---|---|---|---|"]
+            for m in rows:
+                ps = m.get("particle_steps_per_second")
+                st = m["settings"].get("start") or {}
+                start = (f"{st['collision_rate_over_enskog']:.3f} after {st['collisions_per_particle']:.0f}"
+                         + ("" if st["equilibrated"] else " (not equilibrated)")) if st else "-"
+                lines.append(f"| {m['engine']} | {m['n']} | {m['packing_fraction']:g} | "
+                             f"{_pm(m['collisions_per_second'])} | {_pm(ps) if ps else '-'} | "
+                             f"{m['settings']['collisions_per_repeat']} | {m['repeats']} | {start} |")
+            lines.append("")
+    if "features" in data:
+        ms = data["features"]["measurements"]
+        lines += ["## Cost of the optional features", "",
+                  "Against an elastic smooth gas. *off*: the scene without the feature (compiled out or "
+                  "absent); *idle*: its code compiled in or its observer present, but changing nothing; "
+                  "*on*: the feature doing its work. Ratios are of medians to *off*; the variants of a row "
+                  "were timed interleaved. For observers, the cost per observation is "
+                  "(wall on - wall off) / observations.", "",
+                  "| feature | engine | off | idle | on | idle / off | on / off | per observation | variants |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        groups: dict = {}
+        for m in ms:
+            groups.setdefault((m["feature"], m["engine"]), {})[m["variant"]] = m
+        for (feature, engine), v in groups.items():
+            off = v.get("off")
+            if off is None:
+                continue
+            base = off["collisions_per_second"]["median"]
+            cell = lambda k: _pm(v[k]["collisions_per_second"]) if k in v else "-"
+            ratio = lambda k: f"{v[k]['collisions_per_second']['median'] / base:.3f}" if k in v else "-"
+            per = "-"
+            if "on" in v and sum(v["on"]["observations"]):
+                w_on = statistics.median(v["on"]["wall_seconds"])
+                w_off = statistics.median(off["wall_seconds"]) * (statistics.median(v["on"]["collisions"])
+                                                                  / statistics.median(off["collisions"]))
+                per = f"{1e3 * (w_on - w_off) / statistics.median(v['on']['observations']):.1f} ms"
+            what = "; ".join(f"{k}: {v[k]['label']}" for k in ("off", "idle", "on") if k in v)
+            lines.append(f"| {feature} | {engine} | {cell('off')} | {cell('idle')} | {cell('on')} | "
+                         f"{ratio('idle')} | {ratio('on')} | {per} | {what} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def run_bench(out: Path, quick: bool = False, sections: tuple[str, ...] | list[str] | None = None,
+              repeats: int | None = None, plan: Plan | None = None, echo: bool = True) -> dict:
+    """Measure the sections asked for (all by default) and write the report; returns its data."""
+    from .run import init_taichi
+
+    init_taichi("cpu")
+    plan = plan or plan_for(quick, repeats)
+    chosen = tuple(s for s in SECTIONS if sections is None or s in sections)
+    report = Report(Path(out), plan, quick, chosen, echo=echo)
+    report.say(f"bench: {report.data['machine']['cpu']}, writing {out}/bench.json, bench.md"
+               + (", throughput.png" if "throughput" in chosen else ""))
+    report.write()
+    if "throughput" in chosen:
+        run_throughput(plan, report)
+    if "features" in chosen:
+        run_features(plan, report)
+    report.write(finished=True)
+    report.say(f"bench: done in {report.data['wall_seconds'] / 60:.1f} min")
+    return report.data

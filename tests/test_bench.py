@@ -1,0 +1,61 @@
+"""A tiny version of `granular bench`, so that it cannot rot: N = 500, one repeat."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+from granular.bench import SECTIONS, Plan, run_bench
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY = Plan(repeats=1, repeats_stepped=1, n_fixed=500, edmd_n=(500,), stepped_n=(500,), edmd_phi=(0.3,),
+            stepped_phi=(), edmd_work=2000, stepped_work=500, features_n=500, features_stepped=False,
+            frame_size=(64, 48), movie=False)
+
+
+def positive(stats: dict) -> bool:
+    return all(math.isfinite(x) and x > 0 for x in (stats["median"], stats["min"], stats["max"], *stats["values"]))
+
+
+def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
+    data = run_bench(tmp_path, plan=TINY, echo=False)
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert saved["status"] == "complete" and saved["sections"] == list(SECTIONS)
+    for key in ("cpu", "cores", "os", "python", "taichi", "arch", "precision"):
+        assert saved["machine"][key], key
+    assert saved["machine"]["arch"] == "x64" and saved["machine"]["precision"] == "f64"
+
+    through = saved["throughput"]["measurements"]
+    assert {(m["engine"], m["settings"]["grid"]) for m in through} == {("edmd", "n"), ("stepped", "n"), ("edmd", "phi")}
+    for m in through:
+        assert m["repeats"] == 1 and positive(m["collisions_per_second"])
+        assert ("particle_steps_per_second" in m) == (m["engine"] == "stepped")
+        if m["engine"] == "stepped":
+            assert positive(m["particle_steps_per_second"])
+
+    features = saved["features"]["measurements"]
+    rows = {(m["feature"], m["variant"]) for m in features}
+    assert rows == {(f, v) for f in ("spins", "friction", "tc", "snapshots", "rendering")
+                    for v in ("off", "idle", "on")}
+    for m in features:
+        assert positive(m["collisions_per_second"]), m["label"]
+        observes = m["variant"] == "on" and m["feature"] in ("snapshots", "rendering")
+        assert (sum(m["observations"]) > 0) == observes, m["label"]
+    assert not (tmp_path / "features_scratch").exists()
+    assert data["throughput"] == saved["throughput"]
+
+    report = (tmp_path / "bench.md").read_text()
+    assert "## Throughput" in report and "## Cost of the optional features" in report
+    assert "| rendering | edmd |" in report
+    assert (tmp_path / "throughput.png").stat().st_size > 10_000
+
+
+def test_bad_arguments_exit_2_with_one_line():
+    for args, message in ((["--only", "speed"], "unknown bench section 'speed'"),
+                          (["--repeats", "0"], "--repeats must be at least 1")):
+        result = subprocess.run([sys.executable, "-m", "granular.cli", "bench", *args], cwd=ROOT,
+                                capture_output=True, text=True)
+        assert result.returncode == 2
+        assert result.stderr.strip().splitlines() == [result.stderr.strip()] and message in result.stderr
