@@ -68,6 +68,12 @@ class Plan:
     warmup_collisions_per_particle: float = 0.2
     features_n: int = 32_000
     features_phi: float = 0.1
+    # the variants of a feature are compared with each other: more, shorter, interleaved
+    # repeats, so that a change of the machine's load hits them alike
+    features_repeats: int = 9
+    features_repeats_stepped: int = 5
+    features_edmd_work: int = 200_000
+    features_stepped_work: int = 20_000
     features_stepped: bool = True              # also time the rule features with stepped
     snapshot_every: float = 5.0                # collisions per particle between snapshots
     frame_every: float = 1.0                   # collisions per particle between frames
@@ -79,7 +85,8 @@ class Plan:
         """The plan with ``--repeats`` applied to both engines."""
         if repeats is None:
             return self
-        return dataclasses.replace(self, repeats=repeats, repeats_stepped=repeats)
+        return dataclasses.replace(self, repeats=repeats, repeats_stepped=repeats, features_repeats=repeats,
+                                   features_repeats_stepped=repeats)
 
 
 FULL = Plan(left_out=(
@@ -89,7 +96,8 @@ FULL = Plan(left_out=(
     "depend on the engine"))
 QUICK = Plan(repeats=3, repeats_stepped=2, n_fixed=10_000, edmd_n=(1_000, 10_000, 100_000),
              stepped_n=(1_000, 10_000, 100_000), edmd_phi=(0.05, 0.25, 0.45), stepped_phi=(0.05, 0.25, 0.45),
-             edmd_work=200_000, stepped_work=20_000, features_n=10_000,
+             edmd_work=200_000, stepped_work=20_000, features_n=10_000, features_repeats=5,
+             features_repeats_stepped=3, features_edmd_work=100_000, features_stepped_work=10_000,
              left_out=("--quick: N = 3e3, 3e4, 3e5 and 1e6, and 6 of the 9 packing fractions, are left out; "
                        "the phi grid is at N = 10 000 instead of 32 000, the features at N = 10 000",
                        *FULL.left_out))
@@ -282,8 +290,10 @@ class TimedRun:
             obs.close()
 
 
-def work(plan: Plan, kind: str, n: int) -> int:
+def work(plan: Plan, kind: str, n: int, section: str = "throughput") -> int:
     """Collisions per timed repeat: the plan's figure, or one collision per particle if more."""
+    if section == "features":
+        return max(plan.features_edmd_work if kind == "edmd" else plan.features_stepped_work, n // 2)
     return max(plan.edmd_work if kind == "edmd" else plan.stepped_work, n // 2)
 
 
@@ -304,7 +314,7 @@ def time_repeats(runs: list[tuple[TimedRun, Measurement]], repeats: int, plan: P
     for _ in range(repeats):
         for run, m in runs:
             seen = run.seen
-            wall, coll, steps = run.advance(work(plan, m.engine, m.n))
+            wall, coll, steps = run.advance(work(plan, m.engine, m.n, m.section))
             m.wall_seconds.append(wall)
             m.collisions.append(coll)
             m.steps.append(steps)
@@ -438,16 +448,20 @@ def run_features(plan: Plan, report: "Report") -> None:
                         obs = observers_for(scene, options, scratch, f"{feature}_{variant}_{kind}")
                         m = Measurement("features", kind, scene.system.n, scene.system.packing_fraction,
                                         label=what, feature=feature, variant=variant,
-                                        settings={"collisions_per_repeat": work(plan, kind, scene.system.n)})
+                                        settings={"collisions_per_repeat": work(plan, kind, scene.system.n,
+                                                                                "features")})
                         runs.append((TimedRun(scene, eng, obs), m))
-                    time_repeats(runs, plan.repeats if kind == "edmd" else plan.repeats_stepped, plan, report)
+                    time_repeats(runs, plan.features_repeats if kind == "edmd" else plan.features_repeats_stepped,
+                                 plan, report)
                 finally:
                     for run, _ in runs:
                         run.close()
-                base = runs[0][1].rate()["median"]
+                added = report.data["features"]["measurements"][-len(runs):]
+                for m in added:
+                    m["relative_to_off"] = paired_ratio(m, added[0])
                 report.say(f"features {feature:10s} {kind:8s} " + ", ".join(
-                    f"{m.variant} {m.rate()['median'] / 1e6:.4f} M/s ({m.rate()['median'] / base:.3f})"
-                    for _, m in runs))
+                    f"{m['variant']} {m['collisions_per_second']['median'] / 1e6:.4f} M/s "
+                    f"(x{m['relative_to_off']['median']:.3f})" for m in added))
                 report.write()
                 del runs
                 gc.collect()
@@ -557,6 +571,17 @@ def _pm(s: dict) -> str:
     return f"{_m(s['median'])} ({_m(s['min'])}-{_m(s['max'])})"
 
 
+def paired_ratio(m: dict, off: dict) -> dict:
+    """rate_k / rate_k(off) over the interleaved repeats k (median, min, max)."""
+    r = lambda x: [c / w for c, w in zip(x["collisions"], x["wall_seconds"])]
+    return spread([a / b for a, b in zip(r(m), r(off))])
+
+
+def _paired(m: dict, off: dict) -> str:
+    s = paired_ratio(m, off)
+    return f"{s['median']:.3f} ({s['min']:.2f}-{s['max']:.2f})"
+
+
 def markdown(data: dict) -> str:
     mc = data["machine"]
     lines = [f"# {data['command']} ({data['status']}, {data['wall_seconds'] / 60:.1f} min)", "",
@@ -593,11 +618,16 @@ def markdown(data: dict) -> str:
     if "features" in data:
         ms = data["features"]["measurements"]
         lines += ["## Cost of the optional features", "",
-                  "Against an elastic smooth gas. *off*: the scene without the feature (compiled out or "
-                  "absent); *idle*: its code compiled in or its observer present, but changing nothing; "
-                  "*on*: the feature doing its work. Ratios are of medians to *off*; the variants of a row "
-                  "were timed interleaved. For observers, the cost per observation is "
-                  "(wall on - wall off) / observations.", "",
+                  f"Gas: {data['features'].get('gas', '')}. *off*: the scene without the feature; it "
+                  "compiles and runs the same kernels as the baseline (the rule's structure is fixed at "
+                  "compile time by `RuleFlags`; observers that a scene does not ask for are not built), "
+                  "so off costs nothing by construction. *idle*: the feature's code compiled in, or its "
+                  "observer present, but changing nothing: idle / off is what leaving it out saves. "
+                  "*on*: the feature doing its work (friction's off is the rough gas, since friction needs "
+                  "spins). The variants of a row were timed interleaved, repeat by repeat; a ratio is the "
+                  "median over repeats k of rate_k / rate_k(off), so that a change of the machine's load "
+                  "during the run cancels, with its min-max. For observers, the cost per observation is "
+                  "(median wall on - median wall off) / observations.", "",
                   "| feature | engine | off | idle | on | idle / off | on / off | per observation | variants |",
                   "|---|---|---|---|---|---|---|---|---|"]
         groups: dict = {}
@@ -607,15 +637,15 @@ def markdown(data: dict) -> str:
             off = v.get("off")
             if off is None:
                 continue
-            base = off["collisions_per_second"]["median"]
             cell = lambda k: _pm(v[k]["collisions_per_second"]) if k in v else "-"
-            ratio = lambda k: f"{v[k]['collisions_per_second']['median'] / base:.3f}" if k in v else "-"
+            ratio = lambda k: _paired(v[k], off) if k in v else "-"
             per = "-"
             if "on" in v and sum(v["on"]["observations"]):
                 w_on = statistics.median(v["on"]["wall_seconds"])
                 w_off = statistics.median(off["wall_seconds"]) * (statistics.median(v["on"]["collisions"])
                                                                   / statistics.median(off["collisions"]))
-                per = f"{1e3 * (w_on - w_off) / statistics.median(v['on']['observations']):.1f} ms"
+                cost = 1e3 * (w_on - w_off) / statistics.median(v["on"]["observations"])
+                per = f"{cost:.1f} ms" + (" (below the noise)" if cost < 0 else "")
             what = "; ".join(f"{k}: {v[k]['label']}" for k in ("off", "idle", "on") if k in v)
             lines.append(f"| {feature} | {engine} | {cell('off')} | {cell('idle')} | {cell('on')} | "
                          f"{ratio('idle')} | {ratio('on')} | {per} | {what} |")

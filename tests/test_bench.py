@@ -10,9 +10,10 @@ from granular.bench import SECTIONS, Plan, run_bench
 
 ROOT = Path(__file__).resolve().parent.parent
 
-TINY = Plan(repeats=1, repeats_stepped=1, n_fixed=500, edmd_n=(500,), stepped_n=(500,), edmd_phi=(0.3,),
-            stepped_phi=(), edmd_work=2000, stepped_work=500, features_n=500, features_stepped=False,
-            frame_size=(64, 48), movie=False)
+TINY = Plan(repeats=1, repeats_stepped=1, features_repeats=1, features_repeats_stepped=1,
+            n_fixed=500, edmd_n=(500,), stepped_n=(500,), edmd_phi=(0.3,), stepped_phi=(),
+            edmd_work=2000, stepped_work=500, features_edmd_work=2000, features_n=500,
+            features_stepped=False, frame_size=(64, 48), movie=False)
 
 
 def positive(stats: dict) -> bool:
@@ -40,7 +41,7 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
     assert rows == {(f, v) for f in ("spins", "friction", "tc", "snapshots", "rendering")
                     for v in ("off", "idle", "on")}
     for m in features:
-        assert positive(m["collisions_per_second"]), m["label"]
+        assert positive(m["collisions_per_second"]) and positive(m["relative_to_off"]), m["label"]
         observes = m["variant"] == "on" and m["feature"] in ("snapshots", "rendering")
         assert (sum(m["observations"]) > 0) == observes, m["label"]
     assert not (tmp_path / "features_scratch").exists()
