@@ -197,10 +197,11 @@ def fresh_state(template):
     return State.from_numpy(*arrays, template.box_length, template.inertia_factor)
 
 
-def equilibrate(scene: Scene, state, tolerance: float = 0.1, window: float = 2.0,
+def equilibrate(scene: Scene, state, tolerance: float = 0.05, window: float = 2.0,
                 most: float = 300.0) -> dict:
     """Run the (elastic) gas with ``edmd`` until its collision rate, over windows of ``window``
-    collisions per particle, is within ``tolerance`` of Enskog's; at most ``most`` collisions per
+    collisions per particle (and at least 10^4 collisions), is within ``tolerance`` of Enskog's
+    (Carnahan-Starling, good to about 1 % up to phi = 0.45); at most ``most`` collisions per
     particle. The start of make_initial_state (a lattice melted by a few collisions per
     particle) is far from it at high phi: its neighbours are so close that at phi = 0.45 the
     rate starts tens of times above Enskog's, and a rate measured there would be of a
@@ -212,7 +213,7 @@ def equilibrate(scene: Scene, state, tolerance: float = 0.1, window: float = 2.0
     n, phi = state.n, scene.system.packing_fraction
     while True:
         c0, t0 = eng.collisions, eng.time
-        eng.advance(until_collisions=c0 + max(1, round(window * n / 2)))
+        eng.advance(until_collisions=c0 + max(10_000, round(window * n / 2)))
         rate = 2.0 * (eng.collisions - c0) / n / (eng.time - t0)
         ratio = rate * theory.mean_free_time(phi, eng.temperatures()[0])
         if abs(ratio - 1.0) < tolerance or eng.collisions_per_particle >= most:
@@ -530,7 +531,7 @@ class Report:
             "plan": dataclasses.asdict(plan),
             "timing": "after JIT warm-up; median over repeats of engine.advance (and the observers' "
                       "scheduled work); the initial state is made, and equilibrated with edmd until its "
-                      "collision rate is within 10 % of Enskog's, outside the timings",
+                      "collision rate is within 5 % of Enskog's, outside the timings",
         }
         for s in sections:
             self.data[s] = {"measurements": []}

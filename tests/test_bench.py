@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from granular.bench import SECTIONS, Plan, run_bench
+from granular.bench import FULL, QUICK, SECTIONS, Plan, run_bench, throughput_points
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -60,3 +60,14 @@ def test_bad_arguments_exit_2_with_one_line():
                                 capture_output=True, text=True)
         assert result.returncode == 2
         assert result.stderr.strip().splitlines() == [result.stderr.strip()] and message in result.stderr
+
+
+def test_the_full_grid_spans_the_issue_and_quick_is_smaller():
+    """N from 1e3 to 1e6 and phi from 0.05 to 0.45, for both engines."""
+    points = throughput_points(FULL)
+    for kind in ("edmd", "stepped"):
+        ns = [n for k, n, _, grid in points if k == kind and grid == "n"]
+        phis = [phi for k, _, phi, grid in points if k == kind and grid == "phi"]
+        assert min(ns) == 1_000 and max(ns) == 1_000_000
+        assert min(phis) == 0.05 and max(phis) == 0.45
+    assert len(throughput_points(QUICK)) < len(points) and QUICK.left_out
