@@ -580,7 +580,7 @@ def paired_ratio(m: dict, off: dict) -> dict:
 
 def _paired(m: dict, off: dict) -> str:
     s = paired_ratio(m, off)
-    return f"{s['median']:.3f} ({s['min']:.2f}-{s['max']:.2f})"
+    return f"{s['median']:.3f} ({s['min']:.3f}-{s['max']:.3f})"
 
 
 def markdown(data: dict) -> str:
