@@ -1,5 +1,5 @@
 """The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine,
-``validate`` the physics.
+``validate`` the physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run.
@@ -101,6 +101,54 @@ def _validate(args) -> int:
         return 2
     return run_validation(args.out, quick=args.quick, workers=args.workers, sections=args.sections,
                           resume=args.resume)
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="kernel throughput against N and phi, and the cost of each optional feature",
+                       description="Time both engines on this machine and write bench.json, bench.md and "
+                                   "throughput.png.")
+    p.add_argument("--quick", action="store_true", help="a reduced grid (a few minutes)")
+    p.add_argument("--out", type=Path, default=Path("renders") / "bench", help="report folder")
+    p.add_argument("--only", dest="sections", nargs="+", metavar="SECTION",
+                   help="run only these sections: throughput, features, tradeoff (run time against error, "
+                        "written to OUT/tradeoff/)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes for the tradeoff study (default: one per core)")
+    p.add_argument("--repeats", type=int, help="timed repeats per measurement (default 5 edmd / 3 stepped, "
+                                               "quick 3 / 2)")
+
+
+def _bench(args) -> int:
+    from .bench import SECTIONS
+
+    known = SECTIONS + ("tradeoff",)
+    unknown = [s for s in (args.sections or []) if s not in known]
+    if unknown:
+        print(f"granular: error: unknown bench section {unknown[0]!r}; sections: {', '.join(known)}",
+              file=sys.stderr)
+        return 2
+    if args.workers is not None and args.workers < 1:
+        print(f"granular: error: --workers must be at least 1, got {args.workers}", file=sys.stderr)
+        return 2
+    if args.repeats is not None and args.repeats < 1:
+        print(f"granular: error: --repeats must be at least 1, got {args.repeats}", file=sys.stderr)
+        return 2
+    if args.out.exists() and not args.out.is_dir():
+        print(f"granular: error: --out {args.out} exists and is not a folder", file=sys.stderr)
+        return 2
+    chosen = args.sections or list(known)
+    try:
+        timed = [s for s in chosen if s in SECTIONS]
+        if timed:
+            from .bench import run_bench
+
+            run_bench(args.out, quick=args.quick, sections=timed, repeats=args.repeats)
+        if "tradeoff" in chosen:
+            from .tradeoff import run_tradeoff
+
+            run_tradeoff(args.out / "tradeoff", quick=args.quick, workers=args.workers)
+    except KeyboardInterrupt:
+        print(f"granular: interrupted; {args.out}/bench.json keeps what was measured", file=sys.stderr)
+        return 1
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_run(sub)
     _add_stress(sub)
     _add_validate(sub)
+    _add_bench(sub)
     from .render import rerender
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
@@ -122,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         return _stress(args)
     if args.command == "validate":
         return _validate(args)
+    if args.command == "bench":
+        return _bench(args)
     parser.print_help()
     return 2
 

@@ -36,12 +36,11 @@ cut short keeps what it has. Outputs: ``tradeoff.json``, ``tradeoff.md`` (the ta
 ``tradeoff.png`` (error against wall time, log-log, with the Pareto front; the T(s) deviations;
 the R/T(s) curves).
 
-    python -m granular.tradeoff [--quick] [--out DIR] [--workers K] [--seeds K] [--n N]
+    granular bench --only tradeoff [--quick] [--out DIR] [--workers K]   (writes DIR/tradeoff/)
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import multiprocessing
@@ -56,7 +55,6 @@ import numpy as np
 
 from . import __version__, theory
 
-DEFAULT_OUT = Path("renders/tradeoff")
 
 
 # --------------------------------------------------------------------------- what is run
@@ -575,21 +573,3 @@ def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, see
     print(f"tradeoff: {len(study['runs'])} runs in {study['elapsed_seconds']:.0f} s; recommended stepped default: "
           f"{rec['setting'] if rec else None}; wrote {out}/tradeoff.md, .json, .png")
     return study
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m granular.tradeoff", description="Run time against error.")
-    ap.add_argument("--quick", action="store_true", help="a reduced run of a few minutes")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    ap.add_argument("--workers", type=int, default=None, help="parallel runs (default: one per core)")
-    ap.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 3, quick 2)")
-    ap.add_argument("--n", type=int, default=None, help="number of spheres (default 10000, quick 2000)")
-    ap.add_argument("--shared-machine", action="store_true", help="say in the report that timings are noisy")
-    args = ap.parse_args(argv)
-    run_tradeoff(args.out, quick=args.quick, workers=args.workers, seeds=args.seeds, n=args.n,
-                 shared_machine=args.shared_machine)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -9,7 +9,6 @@ averages R/T over a window of WINDOW_EFOLDS / |l1 - l2| (at least MIN_WINDOW).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
