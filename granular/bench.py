@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .machine import cpu_model
 from .scene import Scene, load_scene_text, scene_text
 
 SECTIONS = ("throughput", "features")
@@ -155,21 +156,13 @@ def machine() -> dict:
     """CPU, cores, OS, Python, Taichi (Taichi must be initialised)."""
     import taichi as ti
 
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     cfg = ti.lang.impl.current_cfg()
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
         usable = os.cpu_count()
     return {
-        "cpu": model,
+        "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "cores_usable": usable,
         "os": platform.platform(),

@@ -45,7 +45,6 @@ import json
 import math
 import multiprocessing
 import os
-import platform
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
@@ -54,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, theory
+from .machine import cpu_model
 
 
 
@@ -512,15 +512,7 @@ def _task_for(quick: bool, n: int | None, temperature_ratio: float | None) -> Ta
 
 
 def _machine() -> str:
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{name}, {os.cpu_count()} cores, Taichi CPU, f64"
+    return f"{cpu_model()}, {os.cpu_count()} cores, Taichi CPU, f64"
 
 
 def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, seeds: int | None = None,

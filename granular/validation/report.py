@@ -13,7 +13,6 @@ import datetime
 import json
 import multiprocessing
 import os
-import platform
 import sys
 import time
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from .. import __version__
+from ..machine import describe
 from . import engines, figures, rates, ratio
 from .jobs import Job, run_job
 
@@ -43,18 +43,6 @@ SECTIONS = (
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 
 
-def _machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}"
-
-
 def _load(path: Path) -> dict[str, dict]:
     done = {}
     if path.is_file():
@@ -69,7 +57,7 @@ def write_report(out: Path, chosen: list[Section], planned: dict[str, list[Job]]
                  quick: bool, started: float, finished: bool) -> None:
     """Write validation.md (and the sections' PNGs) from the results so far."""
     parts = [f"# granular validate ({'quick' if quick else 'full'})", "",
-             f"granular {__version__}; {datetime.datetime.now().isoformat(timespec='seconds')}; {_machine()}; "
+             f"granular {__version__}; {datetime.datetime.now().isoformat(timespec='seconds')}; {describe()}; "
              f"Taichi on the CPU, f64. {sum(len(j) for j in planned.values())} runs, "
              f"{len(results)} finished, {(time.time() - started) / 60:.1f} min of wall time"
              + ("." if finished else " so far (**not finished**)."), "",
