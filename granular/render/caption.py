@@ -108,19 +108,29 @@ def _legend(draw: ImageDraw.ImageDraw, image: Image.Image, settings: RenderSetti
         draw.text((x0, y0 - 4), label, font=small, fill=TEXT, anchor="ld")
 
 
-def _inset(draw: ImageDraw.ImageDraw, arr_box: tuple[int, int, int, int], history, unit: float) -> None:
-    """Log-log T(t), R(t) so far, in the box (x0, y0, x1, y1)."""
-    pts = [(t, T, R) for t, T, R in history if t > 0 and T > 0]
-    x0, y0, x1, y1 = arr_box
+def _inset_frame(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], unit: float) -> None:
+    """The inset's frame and axis names (the same in every frame)."""
+    y1 = box[3]
     small = font(max(8, round(11 * unit)))
-    m_left, m_bottom, m_top = round(34 * unit), round(18 * unit), round(8 * unit)
-    px0, px1, py0, py1 = x0 + m_left, x1 - round(8 * unit), y0 + m_top, y1 - m_bottom
+    px0, px1, py0, py1 = _plot_area(box, unit)
     draw.rectangle([px0, py0, px1, py1], outline=DIM)
     draw.text((px0 + 4, py0 + 2), "T", font=small, fill=T_COLOUR)
     draw.text((px0 + 4 + round(14 * unit), py0 + 2), "R", font=small, fill=R_COLOUR)
     draw.text(((px0 + px1) / 2, y1 - 1), "t", font=small, fill=DIM, anchor="md")
+
+
+def _plot_area(box: tuple[int, int, int, int], unit: float) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = box
+    return x0 + round(34 * unit), x1 - round(8 * unit), y0 + round(8 * unit), y1 - round(18 * unit)
+
+
+def _inset_curves(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], history, unit: float) -> None:
+    """Ticks and the log-log curves T(t), R(t) so far, in the inset box (x0, y0, x1, y1)."""
+    pts = [(t, T, R) for t, T, R in history if t > 0 and T > 0]
     if len(pts) < 2:
         return
+    small = font(max(8, round(11 * unit)))
+    px0, px1, py0, py1 = _plot_area(box, unit)
     t = np.log10([p[0] for p in pts])
     T = np.log10([p[1] for p in pts])
     R = np.log10([max(p[2], 1e-300) for p in pts])
@@ -149,40 +159,154 @@ def _inset(draw: ImageDraw.ImageDraw, arr_box: tuple[int, int, int, int], histor
             draw.line(line, fill=col, width=max(1, round(2 * unit)))
 
 
-def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None) -> np.ndarray:
-    """Caption, legend and inset on a rendered (H, W, 4) RGBX frame; returns a new RGBX array."""
-    arr = np.array(frame, dtype=np.uint8, copy=True)
-    h, w = arr.shape[:2]
-    unit = h / 720.0
+@dataclass(frozen=True)
+class _Layout:
+    """Where the panels of a frame of this size go."""
+
+    unit: float
+    pad: int
+    caption: tuple[int, int, int, int] | None   # darkened box behind title and caption lines
+    inset: tuple[int, int, int, int] | None
+    legend: tuple[int, int, int, int] | None
+
+
+def _layout(settings: RenderSettings, width: int, height: int, title: str, with_info: bool) -> _Layout:
+    unit = height / 720.0
     pad = round(10 * unit)
-    big, body = font(max(10, round(20 * unit)), bold=True), font(max(9, round(17 * unit)))
-    lines = caption_lines(info) if (settings.caption and info is not None) else []
-    title = settings.title if settings.title is not None else (info.title if info else "")
-    inset_box = None
-    if settings.caption and info is not None:
-        height = round((30 + 24 * len(lines)) * unit) if title else round((8 + 24 * len(lines)) * unit)
-        _darken(arr, (0, 0, round(560 * unit), height + pad))
-    if settings.inset_plot and info is not None:
+    caption = inset = legend = None
+    if settings.caption and with_info:
+        lines = 3  # len(caption_lines(info))
+        high = (30 + 24 * lines) if title else (8 + 24 * lines)
+        caption = (0, 0, round(560 * unit), round(high * unit) + pad)
+    if settings.inset_plot and with_info:
         iw, ih = round(300 * unit), round(190 * unit)
-        inset_box = (w - iw - pad, h - ih - pad, w - pad, h - pad)
-        _darken(arr, inset_box)
+        inset = (width - iw - pad, height - ih - pad, width - pad, height - pad)
     if settings.legend and settings.colouring in colour.LABELS:
-        _darken(arr, (0, h - round(175 * unit), round(330 * unit), h), factor=0.6)
-    arr[..., 3] = 255
+        legend = (0, height - round(175 * unit), round(330 * unit), height)
+    return _Layout(unit, pad, caption, inset, legend)
+
+
+def _title(settings: RenderSettings, info_title: str) -> str:
+    return settings.title if settings.title is not None else info_title
+
+
+def _draw_static(arr: np.ndarray, settings: RenderSettings, layout: _Layout, title: str) -> None:
+    """Everything that is the same in every frame: dark panels, title, legend, inset frame."""
+    if layout.caption is not None:
+        _darken(arr, layout.caption)
+    if layout.inset is not None:
+        _darken(arr, layout.inset)
+    if layout.legend is not None:
+        _darken(arr, layout.legend, factor=0.6)
     image = Image.fromarray(arr, "RGBA")
     draw = ImageDraw.Draw(image)
-    y = pad
-    if title and (settings.caption or settings.title):
-        draw.text((pad, y), title, font=big, fill=TEXT)
-        y += round(30 * unit)
-    for line in lines:
-        draw.text((pad, y), line, font=body, fill=TEXT)
-        y += round(24 * unit)
+    unit, pad = layout.unit, layout.pad
+    if title and (layout.caption is not None or settings.title):
+        draw.text((pad, pad), title, font=font(max(10, round(20 * unit)), bold=True), fill=TEXT)
     if settings.legend:
         _legend(draw, image, settings, unit)
-    if inset_box is not None:
-        _inset(draw, inset_box, info.history, unit)
-    return np.asarray(image)
+    if layout.inset is not None:
+        _inset_frame(draw, layout.inset, unit)
+    arr[...] = np.asarray(image)
+
+
+@dataclass(frozen=True)
+class _Patch:
+    """out = offset + in * gain / 255 (per byte, rounded) in rows ys, columns xs."""
+
+    ys: slice
+    xs: slice
+    offset: np.ndarray   # uint8 (h, w, 4); the fourth byte 0
+    gain: np.ndarray     # uint16 (h, w, 4), 0..255; the fourth byte 255 (kept)
+
+
+def _runs(used: np.ndarray, gap: int) -> list[slice]:
+    """Runs of True in a 1-d mask, merging runs less than ``gap`` apart."""
+    idx = np.flatnonzero(used)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > gap)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]]) + 1
+    return [slice(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+@functools.lru_cache(maxsize=8)
+def _static_patches(settings: RenderSettings, width: int, height: int, title: str,
+                    with_info: bool) -> tuple[_Patch, ...]:
+    """The static overlay, measured once: drawing it is (to rounding) an affine map of each pixel
+    channel, so drawing it onto black (offset) and onto white (offset + gain) gives the map.
+    Only the boxes where it changes anything are kept (a few panels)."""
+    layout = _layout(settings, width, height, title, with_info)
+    black = np.zeros((height, width, 4), np.uint8)
+    black[..., 3] = 255
+    white = np.full((height, width, 4), 255, np.uint8)
+    _draw_static(black, settings, layout, title)
+    _draw_static(white, settings, layout, title)
+    black[..., 3], white[..., 3] = 0, 255
+    offset, top = black, white
+    changed = (offset != 0).any(axis=-1) | (top != 255).any(axis=-1)
+    patches = []
+    gap = max(16, layout.pad)
+    for ys in _runs(changed.any(axis=1), gap):
+        for xs in _runs(changed[ys].any(axis=0), gap):
+            patches.append(_Patch(ys, xs, offset[ys, xs].copy(),
+                                  (top[ys, xs].astype(np.uint16) - offset[ys, xs])))
+    return tuple(patches)
+
+
+def _apply(arr: np.ndarray, patch: _Patch) -> None:
+    region = arr[patch.ys, patch.xs]   # all four bytes: rows stay contiguous, which is 5x faster
+    t = region * patch.gain
+    t += np.uint16(128)                # <= 255 * 255 + 128: fits in uint16
+    t += t >> 8
+    t >>= 8                            # round(in * gain / 255), exact
+    t += patch.offset
+    region[...] = t
+
+
+def _draw_on(arr: np.ndarray, box: tuple[int, int, int, int], paint) -> None:
+    """Run ``paint(draw, (dx, dy))`` on the part ``box`` of ``arr`` only (Pillow on a small
+    crop instead of the whole frame); (dx, dy) is the crop's top-left corner."""
+    h, w = arr.shape[:2]
+    x0, y0, x1, y1 = max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3])
+    crop = Image.fromarray(np.ascontiguousarray(arr[y0:y1, x0:x1]), "RGBA")
+    paint(ImageDraw.Draw(crop), (x0, y0))
+    arr[y0:y1, x0:x1] = np.asarray(crop)
+
+
+def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None) -> np.ndarray:
+    """Caption, legend and inset on a rendered (H, W, 4) RGBX frame; returns a new RGBX array.
+
+    The parts that do not change from frame to frame (dark panels, title, legend, inset frame)
+    are drawn once per frame size and reapplied as an affine map per pixel (:func:`_static_patches`);
+    Pillow draws only the caption lines and the inset's ticks and curves, each on a crop."""
+    arr = np.array(frame, dtype=np.uint8, copy=True)
+    h, w = arr.shape[:2]
+    title = _title(settings, info.title if info else "")
+    layout = _layout(settings, w, h, title, info is not None)
+    for patch in _static_patches(settings, w, h, title, info is not None):
+        _apply(arr, patch)
+    if layout.caption is not None:
+        body = font(max(9, round(17 * layout.unit)))
+        y0 = layout.pad + (round(30 * layout.unit) if title else 0)
+        step = round(24 * layout.unit)
+
+        def caption(draw, origin):
+            for k, line in enumerate(caption_lines(info)):
+                draw.text((layout.pad - origin[0], y0 + k * step - origin[1]), line, font=body, fill=TEXT)
+
+        _draw_on(arr, (0, y0, w, y0 + 3 * step + layout.pad), caption)
+    if layout.inset is not None:
+        x0, y0, x1, y1 = layout.inset
+        margin = layout.pad
+
+        def inset(draw, origin):
+            dx, dy = origin
+            _inset_curves(draw, (x0 - dx, y0 - dy, x1 - dx, y1 - dy), info.history, layout.unit)
+
+        _draw_on(arr, (x0 - margin, y0 - margin, w, h), inset)
+    return arr
 
 
 def rgb(frame: np.ndarray) -> np.ndarray:
