@@ -16,7 +16,9 @@ EYE, RIGHT, UP, FWD = 0, 3, 6, 9
 SCALE, CX, CY, ORTHO = 12, 13, 14, 15
 NEAR, FAR, CUE_FRONT, CUE_BACK, CUE = 16, 17, 18, 19, 20
 LIGHT = 21
-CAMERA_SLOTS = 24
+INV_SCALE, QSCALE = 24, 25
+CAMERA_SLOTS = 26
+DEPTH_LEVELS = 2**31 - 1  # = kernels.DEPTH_LEVELS
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,8 @@ class Camera:
         cam[CUE_FRONT], cam[CUE_BACK], cam[CUE] = max(z.min() - margin, 0.0), z.max(), depth_cue
         light = -0.45 * self.right + 0.6 * self.up - 0.66 * self.forward
         cam[LIGHT:LIGHT + 3] = light / np.linalg.norm(light)
+        cam[INV_SCALE] = 1.0 / self.scale
+        cam[QSCALE] = DEPTH_LEVELS / (far - near)  # depth to key units
         return cam
 
 

@@ -6,15 +6,16 @@ annotations.)
 
 The camera is a flat f64 array (see ``camera.CAMERA_SLOTS``): eye, right, up, forward, the pixel
 scale ``s`` (world units per pixel at unit distance for perspective, per pixel for orthographic),
-the image centre, the projection flag and the depth ranges. A pixel's ray is
+the image centre, the projection flag, the depth ranges, the light, and 1 / s and the depth-key
+scale (divisions done once on the host). A pixel's ray is
 
     perspective:   origin = eye,                        direction = |fwd + dx right + dy up|
     orthographic:  origin = eye + dx right + dy up,     direction = fwd
     with dx = (px - cx) s, dy = (cy - py) s, (px, py) the pixel centre.
 
 Depth test: each sphere image writes ``key = (quantised depth << 32) | id`` with
-``ti.atomic_min``, ``id = 8 i + image`` (the 3 low bits say along which axes the periodic image
-is shifted). The shading pass decodes the id, rebuilds the image's centre, intersects the ray
+``ti.atomic_min`` (on a GPU; on a CPU each thread owns a band of rows and takes a plain min),
+``id = 8 i + image`` (the 3 low bits say along which axes the periodic image is shifted). The shading pass decodes the id, rebuilds the image's centre, intersects the ray
 again and shades the exact hit point.
 """
 
@@ -34,7 +35,8 @@ EYE, RIGHT, UP, FWD = 0, 3, 6, 9
 SCALE, CX, CY, ORTHO = 12, 13, 14, 15
 NEAR, FAR, CUE_FRONT, CUE_BACK, CUE = 16, 17, 18, 19, 20
 LIGHT = 21                   # direction towards the light (3 slots)
-CAMERA_SLOTS = 24
+INV_SCALE, QSCALE = 24, 25   # 1 / SCALE and DEPTH_LEVELS / (FAR - NEAR), done once on the host
+CAMERA_SLOTS = 26
 
 
 @ti.func
@@ -43,8 +45,21 @@ def _v(cam: ti.template(), k: ti.template()):
 
 
 @ti.func
+def _floor(x):
+    """floor(x) (elementwise) for |x| < 2^63 by truncation: Taichi compiles for baseline x86-64
+    (SSE2), where ti.floor and ti.ceil are calls into libm."""
+    t = ti.cast(ti.cast(x, ti.i64), ti.f64)
+    return t - ti.cast(t > x, ti.f64)
+
+
+@ti.func
+def _ceil(x):
+    return -_floor(-x)
+
+
+@ti.func
 def _wrap(p, box: ti.f64):
-    return p - box * ti.floor(p / box)
+    return p - box * _floor(p / box)
 
 
 @ti.func
@@ -89,7 +104,7 @@ def _turns(y: ti.f64, x: ti.f64) -> ti.f64:
 @ti.func
 def _hsv(h: ti.f64, s: ti.f64, v: ti.f64):
     """HSV (h in turns) to RGB."""
-    hh = (h - ti.floor(h)) * 6.0
+    hh = (h - _floor(h)) * 6.0
     rgb = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
     for c in ti.static(range(3)):
         k = 5.0 - 2.0 * c + hh  # r: 5, g: 3, b: 1; then mod 6 (k < 12: no fmod needed)
@@ -191,97 +206,130 @@ def _disc(ortho: ti.i32, dx: ti.f64, dy: ti.f64, z: ti.f64, xs: ti.f64, ys: ti.f
 
 
 @ti.func
-def _bounds(t: ti.f64, z: ti.f64) -> ti.math.vec2:
+def _bounds(x: ti.f64, z: ti.f64) -> ti.math.vec2:
     """Tangents of the two planes through the eye tangent to a sphere of radius RADIUS whose
-    centre is at (t z, z) in the plane of one screen axis and the view axis: (lo, hi) in units
-    of the depth (exact; +-1e30 when the sphere reaches past 90 degrees)."""
-    tb = RADIUS / ti.sqrt(t * t * z * z + z * z - RADIUS * RADIUS)
+    centre is at (x, z) in the plane of one screen axis and the view axis: (lo, hi) in units
+    of the depth (exact; +-1e30 when the sphere reaches past 90 degrees). With t = x / z and
+    tb = RADIUS / S the tangent of the half angle, lo = (t - tb) / (1 + t tb), multiplied out:
+    two divisions instead of five."""
+    root = ti.sqrt(x * x + z * z - RADIUS * RADIUS)
     lo, hi = -1e30, 1e30
-    if 1.0 + t * tb > 1e-9:
-        lo = (t - tb) / (1.0 + t * tb)
-    if 1.0 - t * tb > 1e-9:
-        hi = (t + tb) / (1.0 - t * tb)
+    if z * root + x * RADIUS > 1e-9 * z * root:
+        lo = (x * root - RADIUS * z) / (z * root + x * RADIUS)
+    if z * root - x * RADIUS > 1e-9 * z * root:
+        hi = (x * root + RADIUS * z) / (z * root - x * RADIUS)
     return ti.math.vec2(lo, hi)
+
+
+@ti.func
+def _splat_sphere(position: ti.template(), i: ti.i32, box: ti.f64, cam: ti.template(), slab: ti.template(),
+                  key: ti.template(), row0: ti.i32, row1: ti.i32, exclusive: ti.template()):
+    """Depth test of every periodic image of sphere i in the key rows [row0, row1).
+
+    exclusive: no other thread writes these rows, so a plain branch-free min does; else
+    atomic_min, tried only where the new key is smaller."""
+    width = key.shape[1]
+    eye, right, up, fwd = _v(cam, EYE), _v(cam, RIGHT), _v(cam, UP), _v(cam, FWD)
+    s, cx, cy = cam[SCALE], cam[CX], cam[CY]
+    ortho = ti.cast(cam[ORTHO] > 0.5, ti.i32)
+    near = cam[NEAR]
+    qscale = cam[QSCALE]
+    p = position[i]
+    if p.min() < 0.0 or p.max() >= box:  # most centres are in the box: no divisions
+        p = _wrap(p, box)
+    inv_s = cam[INV_SCALE]
+    inside = True
+    if slab[0] > 0.5:
+        axis = ti.cast(slab[1], ti.i32)
+        dz = p[0]
+        for a in ti.static(range(1, 3)):
+            if axis == a:
+                dz = p[a]
+        dz -= slab[2]
+        dz -= box * ti.round(dz / box)
+        inside = ti.abs(dz) <= slab[3]
+    near_face = 0  # bit a: within a radius of a face normal to axis a
+    for a in ti.static(range(3)):
+        if p[a] < RADIUS or p[a] > box - RADIUS:
+            near_face |= 1 << a
+    img = 0
+    while inside:  # img runs through the subsets of near_face, 0 first (mostly 0 only)
+        shift, exists = _image_shift(p, box, img)
+        rel = p + shift - eye
+        z = rel.dot(fwd)
+        if z > RADIUS * 1.0001:
+            ys = rel.dot(up)
+            by = ti.math.vec2(ys - RADIUS, ys + RADIUS) * inv_s
+            if not ortho:
+                by = _bounds(ys, z) * inv_s
+            # rows first: most images miss a band of rows
+            k0 = ti.cast(_ceil(ti.max(cy - by[1] - 0.5, ti.cast(row0, ti.f64))), ti.i32)
+            k1 = ti.cast(_floor(ti.min(cy - by[0] - 0.5, row1 - 1.0)), ti.i32)
+            if k0 <= k1:
+                xs = rel.dot(right)
+                bx = ti.math.vec2(xs - RADIUS, xs + RADIUS) * inv_s
+                if not ortho:
+                    bx = _bounds(xs, z) * inv_s
+                j0 = ti.cast(_ceil(ti.max(cx + bx[0] - 0.5, 0.0)), ti.i32)
+                j1 = ti.cast(_floor(ti.min(cx + bx[1] - 0.5, width - 1.0)), ti.i32)
+                ident = ti.cast(i * 8 + img, ti.i64)
+                # Along a pixel row the discriminant of ray and sphere is a quadratic in
+                # dx, disc = c0 + 2 c1 dx - c2 dx^2, and the depth key linear: both are
+                # stepped by forward differences. Hard spheres do not overlap, so along one
+                # ray their chords are disjoint and ordered as their midpoints:
+                # b = (centre - eye) . d, d the pixel's unnormalised ray (b = z if orthographic).
+                quad, slope = 1.0, 0.0
+                if not ortho:
+                    quad, slope = rel.dot(rel) - RADIUS * RADIUS - xs * xs, xs
+                dx0 = (j0 + 0.5 - cx) * s
+                d2 = -2.0 * quad * s * s
+                for k in range(k0, k1 + 1):
+                    dy = (cy - k - 0.5) * s
+                    c0, c1, b0 = 0.0, xs, z
+                    if ortho:
+                        c0 = RADIUS * RADIUS - (ys - dy) * (ys - dy) - xs * xs
+                    else:
+                        b0 = z + dy * ys
+                        c0 = b0 * b0 - (1.0 + dy * dy) * (rel.dot(rel) - RADIUS * RADIUS)
+                        c1 = b0 * xs
+                    disc = c0 + 2.0 * c1 * dx0 - quad * dx0 * dx0
+                    d1 = 2.0 * c1 * s - quad * s * (2.0 * dx0 + s)
+                    qf = (b0 + slope * dx0 - near) * qscale
+                    dq = slope * s * qscale
+                    for j in range(j0, j1 + 1):
+                        q = ti.min(ti.max(ti.cast(qf, ti.i64), ti.i64(0)), ti.i64(DEPTH_LEVELS))
+                        value = (q << 32) | ident
+                        if ti.static(exclusive):
+                            key[k, j] = ti.min(key[k, j], ti.select(disc >= 0.0, value, ti.i64(EMPTY)))
+                        elif disc >= 0.0 and value < key[k, j]:
+                            ti.atomic_min(key[k, j], value)
+                        disc += d1
+                        d1 += d2
+                        qf += dq
+        img = (img - near_face) & near_face
+        if img == 0:
+            break
 
 
 @ti.kernel
 def splat(position: ti.types.ndarray(dtype=vec3, ndim=1), box: ti.f64,
           cam: ti.types.ndarray(dtype=ti.f64, ndim=1),
           slab: ti.types.ndarray(dtype=ti.f64, ndim=1),
-          key: ti.types.ndarray(dtype=ti.i64, ndim=2)):
-    """Depth test of every periodic image of every sphere; slab = [on, axis, centre, half width]."""
-    height, width = key.shape[0], key.shape[1]
-    eye, right, up, fwd = _v(cam, EYE), _v(cam, RIGHT), _v(cam, UP), _v(cam, FWD)
-    s, cx, cy = cam[SCALE], cam[CX], cam[CY]
-    ortho = ti.cast(cam[ORTHO] > 0.5, ti.i32)
-    near = cam[NEAR]
-    qscale = DEPTH_LEVELS / (cam[FAR] - near)
-    axis = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-    for a in ti.static(range(3)):
-        if ti.cast(slab[1], ti.i32) == a:
-            axis[a] = 1.0
-    for i in position:
-        p = _wrap(position[i], box)
-        inside = True
-        if slab[0] > 0.5:
-            dz = p.dot(axis) - slab[2]
-            dz -= box * ti.round(dz / box)
-            inside = ti.abs(dz) <= slab[3]
-        near_face = 0  # bit a: within a radius of a face normal to axis a
-        for a in ti.static(range(3)):
-            if p[a] < RADIUS or p[a] > box - RADIUS:
-                near_face |= 1 << a
-        for img in range(8):
-            if inside and (img & near_face) == img:
-                shift, exists = _image_shift(p, box, img)
-                rel = p + shift - eye
-                z = rel.dot(fwd)
-                if z > RADIUS * 1.0001:
-                    xs, ys = rel.dot(right), rel.dot(up)
-                    bx, by = ti.math.vec2(0.0, 0.0), ti.math.vec2(0.0, 0.0)
-                    if ortho:
-                        bx = ti.math.vec2(xs - RADIUS, xs + RADIUS) / s
-                        by = ti.math.vec2(ys - RADIUS, ys + RADIUS) / s
-                    else:
-                        bx = _bounds(xs / z, z) / s
-                        by = _bounds(ys / z, z) / s
-                    j0 = ti.cast(ti.max(ti.ceil(cx + bx[0] - 0.5), 0.0), ti.i32)
-                    j1 = ti.cast(ti.min(ti.floor(cx + bx[1] - 0.5), width - 1.0), ti.i32)
-                    k0 = ti.cast(ti.max(ti.ceil(cy - by[1] - 0.5), 0.0), ti.i32)
-                    k1 = ti.cast(ti.min(ti.floor(cy - by[0] - 0.5), height - 1.0), ti.i32)
-                    ident = ti.cast(i * 8 + img, ti.i64)
-                    # Along a pixel row the discriminant of ray and sphere is a quadratic in
-                    # dx, disc = c0 + 2 c1 dx - c2 dx^2, and the depth key linear: both are
-                    # stepped by forward differences. Hard spheres do not overlap, so along one
-                    # ray their chords are disjoint and ordered as their midpoints:
-                    # b = (centre - eye) . d, d the pixel's unnormalised ray (b = z if orthographic).
-                    quad, slope = 1.0, 0.0
-                    if not ortho:
-                        quad, slope = rel.dot(rel) - RADIUS * RADIUS - xs * xs, xs
-                    dx0 = (j0 + 0.5 - cx) * s
-                    d2 = -2.0 * quad * s * s
-                    for k in range(k0, k1 + 1):
-                        dy = (cy - k - 0.5) * s
-                        c0, c1, b0 = 0.0, xs, z
-                        if ortho:
-                            c0 = RADIUS * RADIUS - (ys - dy) * (ys - dy) - xs * xs
-                        else:
-                            b0 = z + dy * ys
-                            c0 = b0 * b0 - (1.0 + dy * dy) * (rel.dot(rel) - RADIUS * RADIUS)
-                            c1 = b0 * xs
-                        disc = c0 + 2.0 * c1 * dx0 - quad * dx0 * dx0
-                        d1 = 2.0 * c1 * s - quad * s * (2.0 * dx0 + s)
-                        qf = (b0 + slope * dx0 - near) * qscale
-                        dq = slope * s * qscale
-                        for j in range(j0, j1 + 1):
-                            if disc >= 0.0:
-                                q = ti.min(ti.max(ti.cast(qf, ti.i64), ti.i64(0)), ti.i64(DEPTH_LEVELS))
-                                value = (q << 32) | ident
-                                if value < key[k, j]:
-                                    ti.atomic_min(key[k, j], value)
-                            disc += d1
-                            d1 += d2
-                            qf += dq
+          key: ti.types.ndarray(dtype=ti.i64, ndim=2), bands: ti.template()):
+    """Depth test of every periodic image of every sphere; slab = [on, axis, centre, half width].
+
+    bands = 0: one parallel loop over the spheres, with atomic_min (for GPUs). bands = B > 0:
+    the rows are cut into B bands, the loop over the bands is parallel and each band goes
+    through all spheres, owning its rows (for CPUs, where a locked min and the unpredictable
+    depth branch cost more than repeating the spheres' row bounds B times)."""
+    if ti.static(bands == 0):
+        for i in position:
+            _splat_sphere(position, i, box, cam, slab, key, 0, key.shape[0], False)
+    else:
+        for band in range(bands):
+            row0, row1 = band * key.shape[0] // bands, (band + 1) * key.shape[0] // bands
+            for i in range(position.shape[0]):
+                _splat_sphere(position, i, box, cam, slab, key, row0, row1, True)
 
 
 @ti.func
@@ -299,9 +347,9 @@ def _rotate(q, v):
 
 
 @ti.func
-def _fog(cam: ti.template(), t: ti.f64) -> ti.f64:
-    f = (t - cam[CUE_FRONT]) / ti.max(cam[CUE_BACK] - cam[CUE_FRONT], 1e-9)
-    return cam[CUE] * ti.min(1.0, ti.max(0.0, f))
+def _fog(cam: ti.template(), inv_depth: ti.f64, t: ti.f64) -> ti.f64:
+    """Depth cue at depth t; inv_depth = 1 / (CUE_BACK - CUE_FRONT) (once per kernel)."""
+    return cam[CUE] * ti.min(1.0, ti.max(0.0, (t - cam[CUE_FRONT]) * inv_depth))
 
 
 @ti.func
@@ -332,7 +380,8 @@ def shade(key: ti.types.ndarray(dtype=ti.i64, ndim=2),
     s, cx, cy = cam[SCALE], cam[CX], cam[CY]
     ortho = ti.cast(cam[ORTHO] > 0.5, ti.i32)
     near = cam[NEAR]
-    qscale = DEPTH_LEVELS / (cam[FAR] - near)
+    qscale = cam[QSCALE]
+    inv_depth = 1.0 / ti.max(cam[CUE_BACK] - cam[CUE_FRONT], 1e-9)
     for k in range(height):
         bg = _background(k, height)
         bg_packed = _pack(bg)
@@ -343,7 +392,8 @@ def shade(key: ti.types.ndarray(dtype=ti.i64, ndim=2),
         pole = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
         for j in range(width):
             value = key[k, j]
-            key[k, j] = ti.i64(EMPTY)   # ready for the next frame
+            if value != ti.i64(EMPTY):
+                key[k, j] = ti.i64(EMPTY)   # ready for the next frame
             out = bg_packed
             ident = ti.cast(value & ti.i64(LINE), ti.i64)
             if value != ti.i64(EMPTY) and ident == ti.i64(LINE):
@@ -351,13 +401,15 @@ def shade(key: ti.types.ndarray(dtype=ti.i64, ndim=2),
                 if not ortho:
                     dx = (j + 0.5 - cx) * s
                     a = 1.0 + dx * dx + dy * dy
-                fog = _fog(cam, (near + ti.cast(value >> 32, ti.f64) / qscale) / a)
+                fog = _fog(cam, inv_depth, (near + ti.cast(value >> 32, ti.f64) / qscale) / a)
                 out = _pack((1.0 - fog) * ti.Vector([0.62, 0.66, 0.74], dt=ti.f64) + fog * bg)
             elif value != ti.i64(EMPTY):
                 if ident != last:
                     last = ident
                     i, img = ti.cast(ident >> 3, ti.i32), ti.cast(ident & 7, ti.i32)
-                    p = _wrap(position[i], box)
+                    p = position[i]
+                    if p.min() < 0.0 or p.max() >= box:
+                        p = _wrap(p, box)
                     shift, exists = _image_shift(p, box, img)
                     rel = p + shift - eye
                     xs, ys, z = rel.dot(right), rel.dot(up), rel.dot(fwd)
@@ -377,8 +429,9 @@ def shade(key: ti.types.ndarray(dtype=ti.i64, ndim=2),
                     a = 1.0 + dx * dx + dy * dy
                     b = z + dx * xs + dy * ys
                     disc = ti.max(b * b - a * cc, 0.0)
-                    t = (b - ti.sqrt(disc)) / a
-                    rem = disc / a
+                    inv_a = 1.0 / a
+                    t = (b - ti.sqrt(disc)) * inv_a
+                    rem = disc * inv_a
                     pixel = s * t
                     normal = ti.Vector([t * dx - xs, t * dy - ys, t - z], dt=ti.f64) / RADIUS
                 colour_here = base
@@ -400,7 +453,7 @@ def shade(key: ti.types.ndarray(dtype=ti.i64, ndim=2),
                 alpha = 1.0
                 if rem < 2.0 * RADIUS * pixel:
                     alpha = ti.min(1.0, (RADIUS - ti.sqrt(RADIUS * RADIUS - rem)) / pixel + 0.5)
-                fog = _fog(cam, t)
+                fog = _fog(cam, inv_depth, t)
                 out = _pack((1.0 - fog) * (alpha * lit + (1.0 - alpha) * bg) + fog * bg)
             image[k, j] = out
 
@@ -414,7 +467,7 @@ def outline(box: ti.f64, cam: ti.types.ndarray(dtype=ti.f64, ndim=1), samples: t
     eye, right, up, fwd = _v(cam, EYE), _v(cam, RIGHT), _v(cam, UP), _v(cam, FWD)
     s = cam[SCALE]
     near = cam[NEAR]
-    qscale = DEPTH_LEVELS / (cam[FAR] - near)
+    qscale = cam[QSCALE]
     for e, m in ti.ndrange(12, samples):
         axis = e // 4           # the edge runs along this axis
         corner = e % 4          # the other two coordinates are 0 or box

@@ -49,6 +49,9 @@ class Renderer:
                        settings.slab_thickness / 2)
         self.slab.from_numpy(slab)
         self.camera: Camera | None = None
+        cfg = ti.lang.impl.current_cfg()
+        # splat: on a CPU, one band of rows per thread (no atomics); on a GPU, one thread per sphere
+        self.bands = cfg.cpu_max_num_threads if cfg.arch in (ti.x64, ti.arm64) else 0
 
     def render(self, state: State, frame: int = 0) -> np.ndarray:
         """Shade the spheres of ``state`` seen by the camera of movie frame ``frame``.
@@ -63,7 +66,7 @@ class Renderer:
             kernels.cell_density(state.position, L, self.cells, self.counts, self.density)
         kernels.colour_particles(state.spin, self.mode, self.cam, s.resolved_colour_range, self.lut,
                                  self.density, self.scratch, self.colour)
-        kernels.splat(state.position, L, self.cam, self.slab, self.key)
+        kernels.splat(state.position, L, self.cam, self.slab, self.key, self.bands)
         if s.box_outline:
             kernels.outline(L, self.cam, s.width + s.height, self.key)
         marker = s.orientation_marker and state.orientation is not None
