@@ -2,7 +2,8 @@
 
 Panels behind text are darkened in NumPy (cheap), text is rasterised with DejaVu Sans from
 matplotlib's data folder, and the inset log-log plot of T and R is drawn with ImageDraw
-lines (no matplotlib figure per frame).
+lines (no matplotlib figure per frame). What is the same in every frame is drawn once per
+frame size; per frame, NumPy reapplies it to three panels and Pillow draws the rest on crops.
 """
 
 from __future__ import annotations
@@ -276,17 +277,17 @@ def _draw_on(arr: np.ndarray, box: tuple[int, int, int, int], paint) -> None:
 
 
 def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None) -> np.ndarray:
-    """Caption, legend and inset on a rendered (H, W, 4) RGBX frame; returns a new RGBX array.
+    """Caption, legend and inset drawn onto a rendered (H, W, 4) uint8 RGBX frame, in place
+    (``Renderer.render`` returns a new array each time); returns the frame.
 
     The parts that do not change from frame to frame (dark panels, title, legend, inset frame)
     are drawn once per frame size and reapplied as an affine map per pixel (:func:`_static_patches`);
     Pillow draws only the caption lines and the inset's ticks and curves, each on a crop."""
-    arr = np.array(frame, dtype=np.uint8, copy=True)
-    h, w = arr.shape[:2]
+    h, w = frame.shape[:2]
     title = _title(settings, info.title if info else "")
     layout = _layout(settings, w, h, title, info is not None)
     for patch in _static_patches(settings, w, h, title, info is not None):
-        _apply(arr, patch)
+        _apply(frame, patch)
     if layout.caption is not None:
         body = font(max(9, round(17 * layout.unit)))
         y0 = layout.pad + (round(30 * layout.unit) if title else 0)
@@ -296,7 +297,7 @@ def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None)
             for k, line in enumerate(caption_lines(info)):
                 draw.text((layout.pad - origin[0], y0 + k * step - origin[1]), line, font=body, fill=TEXT)
 
-        _draw_on(arr, (0, y0, w, y0 + 3 * step + layout.pad), caption)
+        _draw_on(frame, (0, y0, w, y0 + 3 * step + layout.pad), caption)
     if layout.inset is not None:
         x0, y0, x1, y1 = layout.inset
         margin = layout.pad
@@ -305,8 +306,8 @@ def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None)
             dx, dy = origin
             _inset_curves(draw, (x0 - dx, y0 - dy, x1 - dx, y1 - dy), info.history, layout.unit)
 
-        _draw_on(arr, (x0 - margin, y0 - margin, w, h), inset)
-    return arr
+        _draw_on(frame, (x0 - margin, y0 - margin, w, h), inset)
+    return frame
 
 
 def rgb(frame: np.ndarray) -> np.ndarray:

@@ -6,11 +6,16 @@ is killed (even ffmpeg itself, by SIGKILL) leaves a playable movie of all comple
 i.e. of all but at most ``keyframe_every`` (+ the encoder's look-ahead) frames. ffmpeg runs in
 its own session, so Ctrl-C or a kill of the run's process group does not reach it: it then
 sees the end of its input and finishes the file properly.
+
+Frames go to ffmpeg's pipe from a thread of their own (through a short queue), so the run goes
+on while ffmpeg takes in a frame (a 1280x720 frame is 3.7 MB, the pipe holds 64 kB).
 """
 
 from __future__ import annotations
 
+import queue
 import subprocess
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +28,13 @@ def ffmpeg_exe() -> str:
 
 
 class MovieWriter:
-    """Write (H, W, 4) RGBX or (H, W, 3) RGB uint8 frames into an mp4 (H.264, yuv420p)."""
+    """Write (H, W, 4) RGBX or (H, W, 3) RGB uint8 frames into an mp4 (H.264, yuv420p).
+
+    ``write`` queues the frame (at most ``queued`` wait; then it blocks): do not change a frame
+    after handing it over."""
 
     def __init__(self, path: Path | str, width: int, height: int, fps: int = 30, crf: int = 20,
-                 keyframe_every: int = 30, channels: int = 4, preset: str = "veryfast"):
+                 keyframe_every: int = 30, channels: int = 4, preset: str = "veryfast", queued: int = 2):
         if width % 2 or height % 2:
             raise ValueError(f"an H.264 yuv420p movie needs even frame sizes, got {width} x {height}")
         self.path = Path(path)
@@ -45,20 +53,34 @@ class MovieWriter:
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log,
                                      start_new_session=True)
+        self._queue: queue.Queue = queue.Queue(maxsize=queued)
+        self._broken = False
+        self._pump = threading.Thread(target=self._feed, name="ffmpeg-feed", daemon=True)
+        self._pump.start()
+
+    def _feed(self) -> None:
+        """The writer thread: frames from the queue into ffmpeg's pipe until None comes."""
+        while (frame := self._queue.get()) is not None:
+            if not self._broken:
+                try:
+                    self.proc.stdin.write(frame.data)
+                except BrokenPipeError:
+                    self._broken = True
 
     def write(self, frame: np.ndarray) -> None:
         if frame.shape != (self.height, self.width, self.channels) or frame.dtype != np.uint8:
             raise ValueError(f"frame {frame.shape} {frame.dtype}, expected "
                              f"({self.height}, {self.width}, {self.channels}) uint8")
-        try:
-            self.proc.stdin.write(np.ascontiguousarray(frame).data)
-        except BrokenPipeError:
-            raise RuntimeError(f"ffmpeg stopped: {self._log_tail()}") from None
+        if self._broken:
+            raise RuntimeError(f"ffmpeg stopped: {self._log_tail()}")
+        self._queue.put(np.ascontiguousarray(frame))
         self.frames += 1
 
     def close(self, timeout: float = 120.0) -> None:
         if self.proc.stdin is None or self.proc.stdin.closed:
             return
+        self._queue.put(None)
+        self._pump.join()
         try:
             self.proc.stdin.close()
         except BrokenPipeError:

@@ -27,7 +27,9 @@ class Renderer:
         self.key = ti.ndarray(ti.i64, shape=(h, w))
         kernels.clear(self.key)  # from now on, shade leaves it cleared for the next frame
         self.image = np.zeros((h, w), dtype=np.uint32)  # RGBX bytes; on the CPU kernels write it in place
-        self.cam = ti.ndarray(ti.f64, shape=kernels.CAMERA_SLOTS)
+        # the camera is a NumPy array passed to the kernels as it is: on a CPU they read it in
+        # place (a Taichi ndarray's from_numpy costs ~1 ms per frame); a GPU gets a copy per launch
+        self.cam = np.zeros(kernels.CAMERA_SLOTS)
         self.slab = ti.ndarray(ti.f64, shape=4)
         self.scratch = ti.ndarray(ti.f64, shape=4)
         self.colour = ti.Vector.ndarray(3, ti.f32, shape=n)
@@ -61,7 +63,7 @@ class Renderer:
         if state.n != self.n or abs(state.box_length - L) > 1e-9 * L:
             raise ValueError(f"renderer made for N = {self.n}, L = {L:g}; got N = {state.n}, L = {state.box_length:g}")
         self.camera = make_camera(s, L, frame)
-        self.cam.from_numpy(self.camera.to_array(L, s.depth_cue))
+        self.cam[:] = self.camera.to_array(L, s.depth_cue)
         if self.cells:
             kernels.cell_density(state.position, L, self.cells, self.counts, self.density)
         kernels.colour_particles(state.spin, self.mode, self.cam, s.resolved_colour_range, self.lut,
