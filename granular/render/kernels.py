@@ -14,7 +14,7 @@ scale (divisions done once on the host). A pixel's ray is
     with dx = (px - cx) s, dy = (cy - py) s, (px, py) the pixel centre.
 
 Depth test: each sphere image writes ``key = (quantised depth << 32) | id`` with
-``ti.atomic_min`` (on a GPU; on a CPU each thread owns a band of rows and takes a plain min),
+``ti.atomic_min`` (on a GPU; on a CPU one thread splats and takes a plain min),
 ``id = 8 i + image`` (the 3 low bits say along which axes the periodic image is shifted). The shading pass decodes the id, rebuilds the image's centre, intersects the ray
 again and shades the exact hit point.
 """
@@ -223,12 +223,12 @@ def _bounds(x: ti.f64, z: ti.f64) -> ti.math.vec2:
 
 @ti.func
 def _splat_sphere(position: ti.template(), i: ti.i32, box: ti.f64, cam: ti.template(), slab: ti.template(),
-                  key: ti.template(), row0: ti.i32, row1: ti.i32, exclusive: ti.template()):
-    """Depth test of every periodic image of sphere i in the key rows [row0, row1).
+                  key: ti.template(), exclusive: ti.template()):
+    """Depth test of every periodic image of sphere i.
 
-    exclusive: no other thread writes these rows, so a plain branch-free min does; else
+    exclusive: no other thread writes the keys, so a plain branch-free min does; else
     atomic_min, tried only where the new key is smaller."""
-    width = key.shape[1]
+    height, width = key.shape[0], key.shape[1]
     eye, right, up, fwd = _v(cam, EYE), _v(cam, RIGHT), _v(cam, UP), _v(cam, FWD)
     s, cx, cy = cam[SCALE], cam[CX], cam[CY]
     ortho = ti.cast(cam[ORTHO] > 0.5, ti.i32)
@@ -262,9 +262,8 @@ def _splat_sphere(position: ti.template(), i: ti.i32, box: ti.f64, cam: ti.templ
             by = ti.math.vec2(ys - RADIUS, ys + RADIUS) * inv_s
             if not ortho:
                 by = _bounds(ys, z) * inv_s
-            # rows first: most images miss a band of rows
-            k0 = ti.cast(_ceil(ti.max(cy - by[1] - 0.5, ti.cast(row0, ti.f64))), ti.i32)
-            k1 = ti.cast(_floor(ti.min(cy - by[0] - 0.5, row1 - 1.0)), ti.i32)
+            k0 = ti.cast(_ceil(ti.max(cy - by[1] - 0.5, 0.0)), ti.i32)
+            k1 = ti.cast(_floor(ti.min(cy - by[0] - 0.5, height - 1.0)), ti.i32)
             if k0 <= k1:
                 xs = rel.dot(right)
                 bx = ti.math.vec2(xs - RADIUS, xs + RADIUS) * inv_s
@@ -315,21 +314,20 @@ def _splat_sphere(position: ti.template(), i: ti.i32, box: ti.f64, cam: ti.templ
 def splat(position: ti.types.ndarray(dtype=vec3, ndim=1), box: ti.f64,
           cam: ti.types.ndarray(dtype=ti.f64, ndim=1),
           slab: ti.types.ndarray(dtype=ti.f64, ndim=1),
-          key: ti.types.ndarray(dtype=ti.i64, ndim=2), bands: ti.template()):
+          key: ti.types.ndarray(dtype=ti.i64, ndim=2), serial: ti.template()):
     """Depth test of every periodic image of every sphere; slab = [on, axis, centre, half width].
 
-    bands = 0: one parallel loop over the spheres, with atomic_min (for GPUs). bands = B > 0:
-    the rows are cut into B bands, the loop over the bands is parallel and each band goes
-    through all spheres, owning its rows (for CPUs, where a locked min and the unpredictable
-    depth branch cost more than repeating the spheres' row bounds B times)."""
-    if ti.static(bands == 0):
-        for i in position:
-            _splat_sphere(position, i, box, cam, slab, key, 0, key.shape[0], False)
+    serial (for CPUs): one thread goes through the spheres and takes a plain branch-free min;
+    a locked min behind an unpredictable depth branch costs more than a second thread gains
+    (measured on a 2-core machine, where the movie's ffmpeg wants the other core anyway).
+    Else (for GPUs) one thread per sphere and atomic_min."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+        for i in range(position.shape[0]):
+            _splat_sphere(position, i, box, cam, slab, key, True)
     else:
-        for band in range(bands):
-            row0, row1 = band * key.shape[0] // bands, (band + 1) * key.shape[0] // bands
-            for i in range(position.shape[0]):
-                _splat_sphere(position, i, box, cam, slab, key, row0, row1, True)
+        for i in position:
+            _splat_sphere(position, i, box, cam, slab, key, False)
 
 
 @ti.func

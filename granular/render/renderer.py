@@ -51,9 +51,8 @@ class Renderer:
                        settings.slab_thickness / 2)
         self.slab.from_numpy(slab)
         self.camera: Camera | None = None
-        cfg = ti.lang.impl.current_cfg()
-        # splat: on a CPU, one band of rows per thread (no atomics); on a GPU, one thread per sphere
-        self.bands = cfg.cpu_max_num_threads if cfg.arch in (ti.x64, ti.arm64) else 0
+        # splat: in one thread on a CPU (no atomics), one thread per sphere on a GPU
+        self.serial_splat = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
 
     def render(self, state: State, frame: int = 0) -> np.ndarray:
         """Shade the spheres of ``state`` seen by the camera of movie frame ``frame``.
@@ -68,7 +67,7 @@ class Renderer:
             kernels.cell_density(state.position, L, self.cells, self.counts, self.density)
         kernels.colour_particles(state.spin, self.mode, self.cam, s.resolved_colour_range, self.lut,
                                  self.density, self.scratch, self.colour)
-        kernels.splat(state.position, L, self.cam, self.slab, self.key, self.bands)
+        kernels.splat(state.position, L, self.cam, self.slab, self.key, self.serial_splat)
         if s.box_outline:
             kernels.outline(L, self.cam, s.width + s.height, self.key)
         marker = s.orientation_marker and state.orientation is not None
