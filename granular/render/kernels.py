@@ -114,6 +114,12 @@ def _hsv(h: ti.f64, s: ti.f64, v: ti.f64):
     return rgb
 
 
+@ti.func
+def _cell(x: ti.i32, m: ti.i32) -> ti.i32:
+    """x mod m for x in [-1, m]."""
+    return ti.select(x < 0, x + m, ti.select(x >= m, x - m, x))
+
+
 @ti.kernel
 def cell_density(position: ti.types.ndarray(dtype=vec3, ndim=1), box: ti.f64, m: ti.i32,
                  counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -130,8 +136,10 @@ def cell_density(position: ti.types.ndarray(dtype=vec3, ndim=1), box: ti.f64, m:
         q = ti.cast(ti.floor(_wrap(position[i], box) / box * m), ti.i32)
         q = ti.min(ti.max(q, 0), m - 1)
         total = 0
-        for a, b, c in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
-            x, y, z = (q[0] + a + m) % m, (q[1] + b + m) % m, (q[2] + c + m) % m
+        # periodic neighbours by a compare, not %: 81 integer divisions per sphere were most
+        # of the density colouring's time
+        for a, b, c in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
+            x, y, z = _cell(q[0] + a, m), _cell(q[1] + b, m), _cell(q[2] + c, m)
             total += counts[(x * m + y) * m + z]
         density[i] = ti.cast(total / mean, ti.f32)
 
