@@ -125,16 +125,22 @@ def _plot_area(box: tuple[int, int, int, int], unit: float) -> tuple[int, int, i
     return x0 + round(34 * unit), x1 - round(8 * unit), y0 + round(8 * unit), y1 - round(18 * unit)
 
 
-def _inset_curves(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], history, unit: float) -> None:
-    """Ticks and the log-log curves T(t), R(t) so far, in the inset box (x0, y0, x1, y1)."""
-    pts = [(t, T, R) for t, T, R in history if t > 0 and T > 0]
-    if len(pts) < 2:
+def _inset_curves(draw: ImageDraw.ImageDraw, origin: tuple[int, int], box: tuple[int, int, int, int], history,
+                  unit: float) -> None:
+    """Ticks and the log-log curves T(t), R(t) so far, in the inset box (x0, y0, x1, y1), drawn
+    on a crop whose top-left corner is ``origin`` (points are placed in frame coordinates first,
+    then shifted, which is exact: the same pixels as drawing on the whole frame).
+
+    The points are mapped with NumPy arrays (a movie's history has a point per frame: mapped one
+    by one in Python, 1800 of them took ~40 ms per frame)."""
+    pts = np.asarray(history, dtype=float).reshape(-1, 3)
+    # contiguous columns: NumPy's log10 of a strided column can differ in the last bit
+    t, T, R = np.ascontiguousarray(pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)].T)
+    if len(t) < 2:
         return
     small = font(max(8, round(11 * unit)))
     px0, px1, py0, py1 = _plot_area(box, unit)
-    t = np.log10([p[0] for p in pts])
-    T = np.log10([p[1] for p in pts])
-    R = np.log10([max(p[2], 1e-300) for p in pts])
+    t, T, R = np.log10(t), np.log10(T), np.log10(np.maximum(R, 1e-300))
     tlo, thi = t[0], max(t[-1], t[0] + 1.0)
     vals = np.concatenate([T, R[np.isfinite(R) & (R > -299)]])
     vlo, vhi = math.floor(vals.min()), math.ceil(vals.max())
@@ -144,18 +150,21 @@ def _inset_curves(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], his
     def xy(lt, lv):
         return (px0 + (lt - tlo) / (thi - tlo) * (px1 - px0), py1 - (lv - vlo) / (vhi - vlo) * (py1 - py0))
 
+    ox, oy = origin
     step = max(1, math.ceil((vhi - vlo) / 4))
     for d in range(vlo, vhi + 1, step):
         _, y = xy(tlo, d)
-        draw.line([(px0 - 3, y), (px0, y)], fill=DIM)
-        draw.text((px0 - 4, y), f"1e{d}", font=small, fill=DIM, anchor="rm")
+        draw.line([(px0 - 3 - ox, y - oy), (px0 - ox, y - oy)], fill=DIM)
+        draw.text((px0 - 4 - ox, y - oy), f"1e{d}", font=small, fill=DIM, anchor="rm")
     tstep = max(1, math.ceil((thi - tlo) / 4))
     for d in range(math.ceil(tlo), math.floor(thi) + 1, tstep):
         x, _ = xy(d, vlo)
-        draw.line([(x, py1), (x, py1 + 3)], fill=DIM)
-        draw.text((x, py1 + 3), f"1e{d}", font=small, fill=DIM, anchor="ma")
+        draw.line([(x - ox, py1 - oy), (x - ox, py1 + 3 - oy)], fill=DIM)
+        draw.text((x - ox, py1 + 3 - oy), f"1e{d}", font=small, fill=DIM, anchor="ma")
     for series, col in ((T, T_COLOUR), (R, R_COLOUR)):
-        line = [xy(a, b) for a, b in zip(t, series) if b > -299]
+        keep = series > -299
+        x, y = xy(t[keep], series[keep])
+        line = list(zip((x - ox).tolist(), (y - oy).tolist()))
         if len(line) >= 2:
             draw.line(line, fill=col, width=max(1, round(2 * unit)))
 
@@ -299,14 +308,9 @@ def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None)
 
         _draw_on(frame, (0, y0, w, y0 + 3 * step + layout.pad), caption)
     if layout.inset is not None:
-        x0, y0, x1, y1 = layout.inset
-        margin = layout.pad
-
-        def inset(draw, origin):
-            dx, dy = origin
-            _inset_curves(draw, (x0 - dx, y0 - dy, x1 - dx, y1 - dy), info.history, layout.unit)
-
-        _draw_on(frame, (x0 - margin, y0 - margin, w, h), inset)
+        x0, y0 = layout.inset[:2]
+        _draw_on(frame, (x0 - layout.pad, y0 - layout.pad, w, h),
+                 lambda draw, origin: _inset_curves(draw, origin, layout.inset, info.history, layout.unit))
     return frame
 
 

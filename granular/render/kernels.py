@@ -15,8 +15,9 @@ scale (divisions done once on the host). A pixel's ray is
 
 Depth test: each sphere image writes ``key = (quantised depth << 32) | id`` with
 ``ti.atomic_min`` (on a GPU; on a CPU one thread splats and takes a plain min),
-``id = 8 i + image`` (the 3 low bits say along which axes the periodic image is shifted). The shading pass decodes the id, rebuilds the image's centre, intersects the ray
-again and shades the exact hit point.
+``id = 8 i + image`` (the 3 low bits say along which axes the periodic image is shifted). The
+shading pass decodes the id, rebuilds the image's centre, intersects the ray again and shades
+the exact hit point.
 """
 
 import taichi as ti
@@ -198,28 +199,13 @@ def clear(key: ti.types.ndarray(dtype=ti.i64, ndim=2)):
 
 
 @ti.func
-def _disc(ortho: ti.i32, dx: ti.f64, dy: ti.f64, z: ti.f64, xs: ti.f64, ys: ti.f64, c2: ti.f64):
-    """Ray through screen offset (dx, dy) against a sphere at view coordinates (xs, ys, z),
-    c2 = |c - eye|^2 - a^2/4. Returns (discriminant, a, b): the hit depth along the view axis
-    is (b - sqrt(disc)) / a when disc >= 0."""
-    a, b, disc = 1.0, z, 0.0
-    if ortho:
-        ex, ey = xs - dx, ys - dy
-        disc = RADIUS * RADIUS - ex * ex - ey * ey
-    else:
-        a = 1.0 + dx * dx + dy * dy
-        b = z + dx * xs + dy * ys
-        disc = b * b - a * c2
-    return disc, a, b
-
-
-@ti.func
 def _bounds(x: ti.f64, z: ti.f64) -> ti.math.vec2:
     """Tangents of the two planes through the eye tangent to a sphere of radius RADIUS whose
     centre is at (x, z) in the plane of one screen axis and the view axis: (lo, hi) in units
     of the depth (exact; +-1e30 when the sphere reaches past 90 degrees). With t = x / z and
-    tb = RADIUS / S the tangent of the half angle, lo = (t - tb) / (1 + t tb), multiplied out:
-    two divisions instead of five."""
+    tb = RADIUS / root the tangent of the half angle, root = sqrt(x^2 + z^2 - RADIUS^2),
+    lo = (t - tb) / (1 + t tb) and hi = (t + tb) / (1 - t tb), multiplied out by z root: two
+    divisions instead of five."""
     root = ti.sqrt(x * x + z * z - RADIUS * RADIUS)
     lo, hi = -1e30, 1e30
     if z * root + x * RADIUS > 1e-9 * z * root:
