@@ -253,8 +253,8 @@ def _static_patches(settings: RenderSettings, width: int, height: int, title: st
     white = np.full((height, width, 4), 255, np.uint8)
     _draw_static(black, settings, layout, title)
     _draw_static(white, settings, layout, title)
-    black[..., 3], white[..., 3] = 0, 255
-    offset, top = black, white
+    offset, top = black, white            # the map at in = 0 and at in = 255
+    offset[..., 3], top[..., 3] = 0, 255  # the fourth byte is kept
     changed = (offset != 0).any(axis=-1) | (top != 255).any(axis=-1)
     patches = []
     gap = max(16, layout.pad)
