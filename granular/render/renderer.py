@@ -27,7 +27,9 @@ class Renderer:
         self.key = ti.ndarray(ti.i64, shape=(h, w))
         kernels.clear(self.key)  # from now on, shade leaves it cleared for the next frame
         self.image = np.zeros((h, w), dtype=np.uint32)  # RGBX bytes; on the CPU kernels write it in place
-        self.cam = ti.ndarray(ti.f64, shape=kernels.CAMERA_SLOTS)
+        # the camera is a NumPy array passed to the kernels as it is: on a CPU they read it in
+        # place (a Taichi ndarray's from_numpy costs ~1 ms per frame); a GPU gets a copy per launch
+        self.cam = np.zeros(kernels.CAMERA_SLOTS)
         self.slab = ti.ndarray(ti.f64, shape=4)
         self.scratch = ti.ndarray(ti.f64, shape=4)
         self.colour = ti.Vector.ndarray(3, ti.f32, shape=n)
@@ -49,6 +51,8 @@ class Renderer:
                        settings.slab_thickness / 2)
         self.slab.from_numpy(slab)
         self.camera: Camera | None = None
+        # splat: in one thread on a CPU (no atomics), one thread per sphere on a GPU
+        self.serial_splat = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
 
     def render(self, state: State, frame: int = 0) -> np.ndarray:
         """Shade the spheres of ``state`` seen by the camera of movie frame ``frame``.
@@ -58,12 +62,12 @@ class Renderer:
         if state.n != self.n or abs(state.box_length - L) > 1e-9 * L:
             raise ValueError(f"renderer made for N = {self.n}, L = {L:g}; got N = {state.n}, L = {state.box_length:g}")
         self.camera = make_camera(s, L, frame)
-        self.cam.from_numpy(self.camera.to_array(L, s.depth_cue))
+        self.cam[:] = self.camera.to_array(L, s.depth_cue)
         if self.cells:
             kernels.cell_density(state.position, L, self.cells, self.counts, self.density)
         kernels.colour_particles(state.spin, self.mode, self.cam, s.resolved_colour_range, self.lut,
                                  self.density, self.scratch, self.colour)
-        kernels.splat(state.position, L, self.cam, self.slab, self.key)
+        kernels.splat(state.position, L, self.cam, self.slab, self.key, self.serial_splat)
         if s.box_outline:
             kernels.outline(L, self.cam, s.width + s.height, self.key)
         marker = s.orientation_marker and state.orientation is not None
