@@ -21,9 +21,26 @@ def play(node, tree_time: f64a, tree_id: i32a):
 
 @ti.func
 def update(i, value, tree_time: f64a, tree_id: i32a, leaves):
-    """Sphere i's event time becomes ``value``; replay its matches up to the root."""
+    """Sphere i's event time becomes ``value``; replay its matches up to the root.
+
+    The winner so far is carried up in registers, so each level loads only the sibling's
+    (time, id), at an address that does not depend on the matches below, and the chain from
+    level to level is a compare and two selects (replaying with :func:`play`, which reloads
+    the node just stored and then the winner, took about 15 % of the exact engine's time).
+    Ties go to the left child, as in :func:`play`. Written without branches: the outcome of
+    a match is unpredictable (with ``ti.select`` on the time LLVM emits a branch).
+    """
     node = leaves + i
     tree_time[node] = value
+    best_time = value
+    best_id = i
     while node > 1:
+        sibling = node ^ 1
+        sibling_time = tree_time[sibling]
+        sibling_id = tree_id[sibling]
+        lost = (sibling_time < best_time) | ((node % 2 == 1) & (sibling_time == best_time))
+        best_id = ti.select(lost, sibling_id, best_id)
+        best_time = ti.min(sibling_time, best_time)  # a tie leaves the time as it is
         node >>= 1
-        play(node, tree_time, tree_id)
+        tree_time[node] = best_time
+        tree_id[node] = best_id
