@@ -6,19 +6,20 @@ particles) so the next event is the root. Collision counters discard stale event
 collision stored for i with partner j is valid only while j's counter equals the value
 seen at prediction. Particle states are delayed (each carries its own clock).
 
-Memory layout, chosen by measurement (a prediction is bound by cache misses, one per array
-touched): each sphere's data sit in three records, ``kin`` (position, velocity, clock, and
-one ``link`` slot holding bit for bit the next sphere of its cell list and its own collision
-counter: 64 bytes, one cache line), ``info`` (cell coordinates, crossing direction,
-collision partner, partner's counter seen) and ``times`` (predicted collision and
-crossing). A cell walk thus reads one record per candidate, counter included. The cells
-are singly linked lists (a cell holds a sphere or two, so unlinking walks from the head).
-A scan gathers the heads of its cells first, without branches, and walks only the
-non-empty ones. The engine copies the particles back into the shared :class:`State`
-whenever it stops (``export``), so observers see ordinary arrays.
+Memory layout, chosen by measurement (a prediction is bound by cache misses, one per record
+touched): each sphere's data sit in two records of one cache line each, ``kin`` (position,
+velocity, clock, and one ``link`` slot holding bit for bit the next sphere of its cell list
+and its own collision counter) and ``ev`` (predicted collision and crossing, cell
+coordinates with the crossing direction, collision partner with the partner's counter seen,
+spin, start of the collapse window). A cell walk thus reads one record per candidate,
+counter included, and an event reads two per sphere. The cells are singly linked lists (a
+cell holds a sphere or two, so unlinking walks from the head). A scan gathers the heads of
+its cells first, without branches, and walks only the non-empty ones. The engine copies the
+particles back into the shared :class:`State` whenever it stops (``export``), so observers
+see ordinary arrays.
 
-Read top to bottom in the order things happen: free flight, cells, prediction, the tree,
-collision, the event loop. All of it is f64. Kernels take arrays as arguments, so they
+Read top to bottom in the order things happen: free flight, cells, prediction, the kernels
+(the event loop last). All of it is f64. Kernels take arrays as arguments, so they
 compile once per rule (``RuleFlags``) and serve every box size.
 """
 
@@ -35,26 +36,19 @@ from .base import CollapseError, Engine
 from .. import theory
 
 vec8 = ti.types.vector(8, ti.f64)
-ivec3 = ti.types.vector(3, ti.i32)
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
 f64a = ti.types.ndarray(dtype=ti.f64, ndim=1)
 i64a = ti.types.ndarray(dtype=ti.i64, ndim=1)
 vec3a = ti.types.ndarray(dtype=vec3, ndim=1)
 vec4a = ti.types.ndarray(dtype=vec4, ndim=1)
 vec8a = ti.types.ndarray(dtype=vec8, ndim=1)
-ivec3a = ti.types.ndarray(dtype=ivec3, ndim=1)
-ivec8 = ti.types.vector(8, ti.i32)
-vec2 = ti.types.vector(2, ti.f64)
-ivec8a = ti.types.ndarray(dtype=ivec8, ndim=1)
-vec2a = ti.types.ndarray(dtype=vec2, ndim=1)
 
 INF = math.inf
 NONE = -1  # end of a cell list / no partner
 
-# Fields of the per-sphere records kin (f64), info (i32) and times (f64).
+# Slots of the per-sphere records kin and ev (both f64; bit-cast slots noted where defined).
 K_CLOCK, K_LINK = 6, 7
-I_CROSS_DIR, I_PARTNER, I_SEEN = 3, 4, 5
-T_COLLISION, T_CROSSING = 0, 1
+E_COLLISION, E_CROSSING, E_CELL, E_PARTNER, E_SPIN, E_WINDOW = 0, 1, 2, 3, 4, 7
 # Indices into the small arrays ``box`` (f64) and ``counters`` (i64).
 B_L, B_CELL, B_NOW, B_E, B_BETA, B_MU, B_K, B_TC, B_EPOCH, B_SCALE, B_WINDOW = range(11)
 C_COLLISIONS, C_CROSSINGS, C_STALE, C_STATUS, C_STATUS_INFO, C_EVENTS = range(6)
@@ -74,59 +68,88 @@ def v_of(k):
 
 
 @ti.func
-def link(nxt, count):
-    """The last slot of kin, bit for bit: the next sphere of the cell list (low 32 bits) and
-    the sphere's collision counter (high 32 bits). A prediction that walks a cell thus reads
-    each candidate's counter from the record it loads anyway."""
-    bits = (ti.cast(count, ti.i64) << 32) | ti.cast(ti.cast(nxt, ti.u32), ti.i64)
+def pair_bits(lo, hi):
+    """Two i32 as one f64 slot, bit for bit (``lo`` in the low 32 bits)."""
+    bits = (ti.cast(hi, ti.i64) << 32) | ti.cast(ti.cast(lo, ti.u32), ti.i64)
     return ti.bit_cast(bits, ti.f64)
 
 
 @ti.func
+def low_of(x):
+    return ti.cast((ti.bit_cast(x, ti.i64) << 32) >> 32, ti.i32)
+
+
+@ti.func
+def high_of(x):
+    return ti.cast(ti.bit_cast(x, ti.i64) >> 32, ti.i32)
+
+
+@ti.func
+def link(nxt, count):
+    """The last slot of kin: the next sphere of the cell list (low half) and the sphere's
+    collision counter (high half). A prediction that walks a cell thus reads each
+    candidate's counter from the record it loads anyway."""
+    return pair_bits(nxt, count)
+
+
+@ti.func
 def next_of(k):
-    return ti.cast((ti.bit_cast(k[K_LINK], ti.i64) << 32) >> 32, ti.i32)
+    return low_of(k[K_LINK])
 
 
 @ti.func
 def count_of(k):
-    return ti.cast(ti.bit_cast(k[K_LINK], ti.i64) >> 32, ti.i32)
+    return high_of(k[K_LINK])
 
 
 @ti.func
-def set_next(kin: vec8a, i, nxt):
-    k = kin[i]
-    k[K_LINK] = link(nxt, count_of(k))
-    kin[i] = k
+def w_of(ev):
+    return ti.Vector([ev[E_SPIN], ev[E_SPIN + 1], ev[E_SPIN + 2]])
 
 
 @ti.func
-def set_kin(kin: vec8a, i, field: ti.template(), value):
-    """kin[i][field] = value, as a whole-record store (component stores into vector arrays
-    gave wrong results in this engine with Taichi 1.7.4; so for info too)."""
-    k = kin[i]
-    k[field] = value
-    kin[i] = k
-
-
-@ti.func
-def bring_to(i, t, kin: vec8a, spin: vec3a, quat: vec4a, orientation: ti.template()):
-    """Advance sphere i's delayed state to internal time t (w is constant in flight)."""
-    k = kin[i]
+def moved(k, t):
+    """Record k brought to internal time t."""
     dt = t - k[K_CLOCK]
     for a in ti.static(range(3)):
         k[a] += k[3 + a] * dt
     k[K_CLOCK] = t
-    kin[i] = k
+    return k
+
+
+@ti.func
+def bring_to(i, t, kin: vec8a, w, quat: vec4a, orientation: ti.template()):
+    """Advance sphere i (spin w) to internal time t in ``kin`` (w is constant in flight);
+    returns its record."""
+    k = kin[i]
     if ti.static(orientation):
-        quat[i] = turn_quaternion(quat[i], spin[i], dt)
+        quat[i] = turn_quaternion(quat[i], w, t - k[K_CLOCK])
+    k = moved(k, t)
+    kin[i] = k
+    return k
 
 
 # --------------------------------------------------------------------------- cells
-# Cells of edge L/ncell >= 1 (the diameter), as singly linked lists through kin[i][K_LINK].
-# info[i][0:3] holds the cell's coordinates; flat index x + ncell (y + ncell z).
+# Cells of edge L/ncell >= 1 (the diameter), as singly linked lists through kin[i][K_LINK];
+# flat index x + ncell (y + ncell z). ev[i][E_CELL] holds bit for bit the cell's coordinates
+# (16 bits each, x lowest) and the crossing direction (bits 48 and up).
 @ti.func
-def cell_of(inf):
-    return ti.Vector([inf[0], inf[1], inf[2]])
+def cell_bits(g, d):
+    bits = (ti.cast(g[0], ti.i64) | (ti.cast(g[1], ti.i64) << 16) | (ti.cast(g[2], ti.i64) << 32)
+            | (ti.cast(d, ti.i64) << 48))
+    return ti.bit_cast(bits, ti.f64)
+
+
+@ti.func
+def cell_of(ev):
+    bits = ti.bit_cast(ev[E_CELL], ti.i64)
+    return ti.Vector([ti.cast(bits & 0xFFFF, ti.i32), ti.cast((bits >> 16) & 0xFFFF, ti.i32),
+                      ti.cast((bits >> 32) & 0xFFFF, ti.i32)])
+
+
+@ti.func
+def direction_of(ev):
+    return ti.cast(ti.bit_cast(ev[E_CELL], ti.i64) >> 48, ti.i32)
 
 
 @ti.func
@@ -135,22 +158,10 @@ def flat(g, ncell):
 
 
 @ti.func
-def cell_insert(i, g, ncell, kin: vec8a, info: ivec8a, head: i32a):
-    c = flat(g, ncell)
-    set_next(kin, i, head[c])
-    head[c] = i
-    inf = info[i]
-    for a in ti.static(range(3)):
-        inf[a] = g[a]
-    info[i] = inf
-
-
-@ti.func
-def cell_remove(i, ncell, kin: vec8a, info: ivec8a, head: i32a):
-    """Unlink i from its cell's list, walking from the head: cells hold a sphere or two, and
-    i is usually the head, so this touches fewer records than a doubly linked list."""
-    c = flat(cell_of(info[i]), ncell)
-    after = next_of(kin[i])
+def cell_remove(i, c, after, kin: vec8a, head: i32a):
+    """Unlink i, followed by ``after``, from the list of cell c, walking from the head: cells
+    hold a sphere or two, and i is usually the head, so this touches fewer records than a
+    doubly linked list."""
     j = head[c]
     if j == i:
         head[c] = after
@@ -212,16 +223,15 @@ def pair_time(ri, vi, kj, t, shift):
 
 
 @ti.func
-def scan_cells(i, t, g, lo, hi, kin: vec8a, head: i32a, ncell, L, best_time, best_partner, best_seen):
-    """Earliest collision of i (brought to t, in cell g) with the spheres in cells lo..hi
-    around g.
+def scan_cells(i, ri, vi, t, g, lo, hi, kin: vec8a, head: i32a, ncell, L, best_time, best_partner,
+               best_seen):
+    """Earliest collision of i (at ri with vi at t, in cell g) with the spheres in cells
+    lo..hi around g.
 
     Two passes, chosen by measurement: first the heads of the cells are gathered without
     branches into a short local list of the non-empty ones (their loads overlap, and most
     cells are empty), then only those lists are walked.
     """
-    ki = kin[i]
-    ri, vi = r_of(ki), v_of(ki)
     # wrapped neighbour coordinate and image shift per axis, for offsets -1, 0, 1
     w = ti.Matrix.zero(ti.i32, 3, 3)
     s = ti.Matrix.zero(ti.f64, 3, 3)
@@ -256,53 +266,53 @@ def scan_cells(i, t, g, lo, hi, kin: vec8a, head: i32a, ncell, L, best_time, bes
 
 
 @ti.func
-def predict(i, t, full, kin: vec8a, info: ivec8a, times: vec2a, head: i32a, ncell, size, L):
-    """New crossing and collision prediction for i at t (i already brought to t).
+def predict(i, ki, ev, t, full, kin: vec8a, head: i32a, ncell, size, L):
+    """Sphere i's record ``ev`` with a new crossing and collision prediction at t; ``ki`` is
+    its kin record at t and ev its (new) cell.
 
-    ``full`` scans all 27 cells; otherwise i just crossed in direction info[i][I_CROSS_DIR]
-    and only the 9 newly adjacent cells are scanned, the stored collision kept if valid.
+    ``full`` scans all 27 cells; otherwise i just crossed in the direction stored in ev and
+    only the 9 newly adjacent cells are scanned, the stored collision kept if its partner's
+    counter is unchanged.
     """
     lo = ti.Vector([-1, -1, -1])
     hi = ti.Vector([1, 1, 1])
     best_time = INF
     best_partner = NONE
     best_seen = 0
-    inf = info[i]
     if not full:
-        p = inf[I_PARTNER]
-        if p != NONE and count_of(kin[p]) == inf[I_SEEN]:
-            best_time, best_partner, best_seen = times[i][T_COLLISION], p, inf[I_SEEN]
-            d = inf[I_CROSS_DIR]
+        p, seen = low_of(ev[E_PARTNER]), high_of(ev[E_PARTNER])
+        if p != NONE and count_of(kin[p]) == seen:
+            best_time, best_partner, best_seen = ev[E_COLLISION], p, seen
+            d = direction_of(ev)
             side = 1 if d % 2 == 1 else -1
             for a in ti.static(range(3)):
                 if a == d // 2:
                     lo[a] = side
                     hi[a] = side
-    g = cell_of(inf)
-    best_time, best_partner, best_seen = scan_cells(i, t, g, lo, hi, kin, head, ncell, L, best_time,
-                                                    best_partner, best_seen)
-    ki = kin[i]
-    ct, cd = crossing(r_of(ki), v_of(ki), t, g, size)
-    inf = info[i]
-    inf[I_PARTNER] = best_partner
-    inf[I_SEEN] = best_seen
-    inf[I_CROSS_DIR] = cd
-    info[i] = inf
-    times[i] = ti.Vector([best_time, ct])
+    g = cell_of(ev)
+    ri, vi = r_of(ki), v_of(ki)
+    best_time, best_partner, best_seen = scan_cells(i, ri, vi, t, g, lo, hi, kin, head, ncell, L,
+                                                    best_time, best_partner, best_seen)
+    ct, cd = crossing(ri, vi, t, g, size)
+    ev[E_COLLISION] = best_time
+    ev[E_CROSSING] = ct
+    ev[E_CELL] = cell_bits(g, cd)
+    ev[E_PARTNER] = pair_bits(best_partner, best_seen)
+    return ev
 
 
-# --------------------------------------------------------------------------- the tree
 @ti.func
-def schedule(i, tree_time: f64a, tree_id: i32a, times: vec2a, leaves):
-    """Sphere i's event is the earlier of its collision and its crossing (tournament.py)."""
-    tournament.update(i, ti.min(times[i][T_COLLISION], times[i][T_CROSSING]), tree_time, tree_id, leaves)
+def event_time(ev):
+    """A sphere's next event: the earlier of its collision and its crossing."""
+    return ti.min(ev[E_COLLISION], ev[E_CROSSING])
 
 
 # --------------------------------------------------------------------------- kernels
 @ti.kernel
-def load(pos: vec3a, vel: vec3a, kin: vec8a, info: ivec8a, head: i32a, box: f64a):
-    """Pack the State into ``kin`` at internal time 0, positions wrapped into [0, L), and put
-    every sphere in its cell (serially, so the lists are the same in every run)."""
+def load(pos: vec3a, vel: vec3a, spin: vec3a, kin: vec8a, ev: vec8a, head: i32a, box: f64a):
+    """Pack the State into ``kin`` and ``ev`` at internal time 0, positions wrapped into
+    [0, L), and put every sphere in its cell (serially, so the lists are the same in every
+    run)."""
     L = box[B_L]
     size = box[B_CELL]
     ncell = ti.cast(ti.round(L / size), ti.i32)
@@ -314,50 +324,52 @@ def load(pos: vec3a, vel: vec3a, kin: vec8a, info: ivec8a, head: i32a, box: f64a
         for a in ti.static(range(3)):
             if x[a] >= L:
                 x[a] -= L
-        v = vel[i]
-        kin[i] = ti.Vector([x[0], x[1], x[2], v[0], v[1], v[2], 0.0, link(NONE, 0)], dt=ti.f64)
-        info[i] = ti.Vector([0, 0, 0, 0, NONE, 0, 0, 0], dt=ti.i32)
+        v, w = vel[i], spin[i]
         g = ti.min(ti.cast(ti.floor(x / size), ti.i32), ncell - 1)
-        cell_insert(i, g, ncell, kin, info, head)
+        c = flat(g, ncell)
+        kin[i] = ti.Vector([x[0], x[1], x[2], v[0], v[1], v[2], 0.0, link(head[c], 0)], dt=ti.f64)
+        head[c] = i
+        ev[i] = ti.Vector([INF, INF, cell_bits(g, 0), pair_bits(NONE, 0), w[0], w[1], w[2], -INF],
+                          dt=ti.f64)
 
 
 @ti.kernel
-def export(t: ti.f64, kin: vec8a, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, quat: vec4a,
-           orientation: ti.template()):
+def export(t: ti.f64, kin: vec8a, ev: vec8a, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
+           quat: vec4a, orientation: ti.template()):
     """Bring every sphere to internal time t (no event lies before t) and copy it to the State."""
     for i in kin:
-        bring_to(i, t, kin, spin, quat, orientation)
-        k = kin[i]
+        w = w_of(ev[i])
+        k = bring_to(i, t, kin, w, quat, orientation)
         pos[i] = r_of(k)
         vel[i] = v_of(k)
+        spin[i] = w
         clock[i] = t
 
 
 @ti.kernel
-def predict_all(kin: vec8a, info: ivec8a, times: vec2a, head: i32a, tree_time: f64a,
-                tree_id: i32a, box: f64a, leaves: ti.i32):
+def predict_all(kin: vec8a, ev: vec8a, head: i32a, tree_time: f64a, tree_id: i32a, box: f64a,
+                leaves: ti.i32):
     """Predict every sphere (in parallel; all clocks equal) and build the tree bottom-up."""
     L = box[B_L]
     size = box[B_CELL]
     ncell = ti.cast(ti.round(L / size), ti.i32)
     t = box[B_NOW]
     for i in kin:
-        predict(i, t, True, kin, info, times, head, ncell, size, L)
+        ev[i] = predict(i, kin[i], ev[i], t, True, kin, head, ncell, size, L)
     n = kin.shape[0]
     for leaf in range(leaves):
         tree_id[leaves + leaf] = leaf
         tree_time[leaves + leaf] = INF
         if leaf < n:
-            tree_time[leaves + leaf] = ti.min(times[leaf][T_COLLISION], times[leaf][T_CROSSING])
+            tree_time[leaves + leaf] = event_time(ev[leaf])
     ti.loop_config(serialize=True)
     for k in range(leaves - 1):
         tournament.play(leaves - 1 - k, tree_time, tree_id)
 
 
 @ti.kernel
-def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a, head: i32a,
-               tree_time: f64a, tree_id: i32a,
-               last_collision: f64a, window_start: f64a, window_count: i32a,
+def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, tree_id: i32a,
+               last_collision: f64a, window_count: i32a,
                box: f64a, counters: i64a, energy_lost: f64a,
                leaves: ti.i32, t_stop: ti.f64, collision_stop: ti.i64, max_events: ti.i32,
                collapse_limit: ti.i32,
@@ -369,114 +381,144 @@ def run_events(kin: vec8a, spin: vec3a, quat: vec4a, info: ivec8a, times: vec2a,
     ``energy_lost[0]`` accumulates the physical loss (internal loss / velocity_scale^2).
     Returns (collisions, now, next event time, status, status info, energy lost, 0, 0):
     reading small arrays back costs about a millisecond each, a return value does not.
-    Updates of global arrays are written as plain stores: ``+=`` on a global is an atomic.
+
+    The counters, the clock and the loss live in locals during the loop (one serial task,
+    hence the outer loop of one pass) and go back to their arrays at the end: a store to any
+    array makes the compiled code reload every array's address, and ``+=`` on a global is
+    an atomic. For the same reason each event loads a sphere's records once and stores each
+    once, whole (component stores into vector array elements, ``kin[i][a] = x``, gave wrong
+    results in this kernel with Taichi 1.7.4).
     """
-    L = box[B_L]
-    size = box[B_CELL]
-    ncell = ti.cast(ti.round(L / size), ti.i32)
-    e, beta, mu, k, t_c = box[B_E], box[B_BETA], box[B_MU], box[B_K], box[B_TC]
-    epoch, scale, window = box[B_EPOCH], box[B_SCALE], box[B_WINDOW]
-    inv_scale2 = 1.0 / (scale * scale)
     ti.loop_config(serialize=True)
-    for _ in range(max_events):
-        i = tree_id[1]
-        t = tree_time[1]
-        if (t > t_stop or t == INF or counters[C_COLLISIONS] >= collision_stop
-                or counters[C_STATUS] != STATUS_OK):
-            break
-        box[B_NOW] = t
-        counters[C_EVENTS] = counters[C_EVENTS] + 1
-        ti_ = times[i]
-        if ti_[T_CROSSING] <= ti_[T_COLLISION]:
-            # cell crossing: move to the neighbour cell, snapping to the face exactly
-            bring_to(i, t, kin, spin, quat, orientation)
-            d = info[i][I_CROSS_DIR]
-            g = cell_of(info[i])
-            for a in ti.static(range(3)):
-                if a == d // 2:
-                    x = 0.0
-                    if d % 2 == 1:
-                        g[a] += 1
-                        x = g[a] * size
-                        if g[a] == ncell:
-                            g[a] = 0
-                            x = 0.0
-                    else:
-                        g[a] -= 1
-                        x = (g[a] + 1) * size
-                        if g[a] < 0:
-                            g[a] = ncell - 1
-                            x = L
-                    set_kin(kin, i, a, x)
-            cell_remove(i, ncell, kin, info, head)
-            cell_insert(i, g, ncell, kin, info, head)
-            counters[C_CROSSINGS] = counters[C_CROSSINGS] + 1
-            predict(i, t, False, kin, info, times, head, ncell, size, L)
-            schedule(i, tree_time, tree_id, times, leaves)
-        else:
-            j = info[i][I_PARTNER]
-            if count_of(kin[j]) != info[i][I_SEEN]:
-                counters[C_STALE] = counters[C_STALE] + 1
-                bring_to(i, t, kin, spin, quat, orientation)
-                predict(i, t, True, kin, info, times, head, ncell, size, L)
-                schedule(i, tree_time, tree_id, times, leaves)
-            else:
-                bring_to(i, t, kin, spin, quat, orientation)
-                bring_to(j, t, kin, spin, quat, orientation)
-                ki, kj = kin[i], kin[j]
-                dr = r_of(kj) - r_of(ki)
-                dr -= L * ti.round(dr / L)
-                nrm = dr / dr.norm()
-                t_phys = epoch + scale * t
-                elastic = False
-                if ti.static(tc):
-                    elastic = (t_phys - last_collision[i] < t_c) or (t_phys - last_collision[j] < t_c)
-                    last_collision[i] = t_phys
-                    last_collision[j] = t_phys
-                dv, dw, de = resolve(nrm, v_of(ki), v_of(kj), spin[i], spin[j], e, beta, mu, k,
-                                     elastic, rough, friction)
+    for _ in range(1):
+        L = box[B_L]
+        size = box[B_CELL]
+        ncell = ti.cast(ti.round(L / size), ti.i32)
+        e, beta, mu, k, t_c = box[B_E], box[B_BETA], box[B_MU], box[B_K], box[B_TC]
+        epoch, scale, window = box[B_EPOCH], box[B_SCALE], box[B_WINDOW]
+        inv_scale2 = 1.0 / (scale * scale)
+        collisions, crossings = counters[C_COLLISIONS], counters[C_CROSSINGS]
+        stale, events = counters[C_STALE], counters[C_EVENTS]
+        status, status_info = counters[C_STATUS], counters[C_STATUS_INFO]
+        now, lost = box[B_NOW], energy_lost[0]
+        for _event in range(max_events):
+            i = tree_id[1]
+            t = tree_time[1]
+            if t > t_stop or t == INF or collisions >= collision_stop or status != STATUS_OK:
+                break
+            now = t
+            events += 1
+            ei = ev[i]
+            if ei[E_CROSSING] <= ei[E_COLLISION]:
+                # cell crossing: move to the neighbour cell, snapping to the face exactly
+                ki = kin[i]
+                if ti.static(orientation):
+                    quat[i] = turn_quaternion(quat[i], w_of(ei), t - ki[K_CLOCK])
+                ki = moved(ki, t)
+                d = direction_of(ei)
+                g0 = cell_of(ei)
+                g = g0
                 for a in ti.static(range(3)):
-                    ki[3 + a] += dv[a]
-                    kj[3 + a] -= dv[a]
-                ki[K_LINK] = link(next_of(ki), count_of(ki) + 1)
-                kj[K_LINK] = link(next_of(kj), count_of(kj) + 1)
+                    if a == d // 2:
+                        x = 0.0
+                        if d % 2 == 1:
+                            g[a] += 1
+                            x = g[a] * size
+                            if g[a] == ncell:
+                                g[a] = 0
+                                x = 0.0
+                        else:
+                            g[a] -= 1
+                            x = (g[a] + 1) * size
+                            if g[a] < 0:
+                                g[a] = ncell - 1
+                                x = L
+                        ki[a] = x
+                cell_remove(i, flat(g0, ncell), next_of(ki), kin, head)
+                c = flat(g, ncell)
+                ki[K_LINK] = link(head[c], count_of(ki))
                 kin[i] = ki
-                kin[j] = kj
-                if ti.static(rough):
-                    spin[i] = spin[i] + dw
-                    spin[j] = spin[j] + dw
-                energy_lost[0] = energy_lost[0] + de * inv_scale2
-                counters[C_COLLISIONS] = counters[C_COLLISIONS] + 1
-                # collapse watch: too many collisions of one sphere inside a short window
-                for p in ti.static(range(2)):
-                    q = i if p == 0 else j
-                    if t - window_start[q] > window:
-                        window_start[q] = t
-                        window_count[q] = 0
-                    window_count[q] = window_count[q] + 1
-                    if window_count[q] > collapse_limit:
-                        counters[C_STATUS] = STATUS_COLLAPSE
-                        counters[C_STATUS_INFO] = q
-                for p in ti.static(range(2)):
-                    q = i if p == 0 else j
-                    predict(q, t, True, kin, info, times, head, ncell, size, L)
-                    schedule(q, tree_time, tree_id, times, leaves)
+                head[c] = i
+                ei[E_CELL] = cell_bits(g, d)
+                crossings += 1
+                ei = predict(i, ki, ei, t, False, kin, head, ncell, size, L)
+                ev[i] = ei
+                tournament.update(i, event_time(ei), tree_time, tree_id, leaves)
+            else:
+                j = low_of(ei[E_PARTNER])
+                if count_of(kin[j]) != high_of(ei[E_PARTNER]):
+                    stale += 1
+                    ki = bring_to(i, t, kin, w_of(ei), quat, orientation)
+                    ei = predict(i, ki, ei, t, True, kin, head, ncell, size, L)
+                    ev[i] = ei
+                    tournament.update(i, event_time(ei), tree_time, tree_id, leaves)
+                else:
+                    ej = ev[j]
+                    ki = bring_to(i, t, kin, w_of(ei), quat, orientation)
+                    kj = bring_to(j, t, kin, w_of(ej), quat, orientation)
+                    dr = r_of(kj) - r_of(ki)
+                    dr -= L * ti.round(dr / L)
+                    nrm = dr / dr.norm()
+                    t_phys = epoch + scale * t
+                    elastic = False
+                    if ti.static(tc):
+                        elastic = (t_phys - last_collision[i] < t_c) or (t_phys - last_collision[j] < t_c)
+                        last_collision[i] = t_phys
+                        last_collision[j] = t_phys
+                    dv, dw, de = resolve(nrm, v_of(ki), v_of(kj), w_of(ei), w_of(ej), e, beta, mu, k,
+                                         elastic, rough, friction)
+                    for a in ti.static(range(3)):
+                        ki[3 + a] += dv[a]
+                        kj[3 + a] -= dv[a]
+                        if ti.static(rough):
+                            ei[E_SPIN + a] += dw[a]
+                            ej[E_SPIN + a] += dw[a]
+                    ki[K_LINK] = link(next_of(ki), count_of(ki) + 1)
+                    kj[K_LINK] = link(next_of(kj), count_of(kj) + 1)
+                    kin[i] = ki
+                    kin[j] = kj
+                    lost = lost + de * inv_scale2
+                    collisions += 1
+                    # collapse watch: too many collisions of one sphere inside a short window
+                    for p in ti.static(range(2)):
+                        q = i if p == 0 else j
+                        eq = ei if p == 0 else ej
+                        count = window_count[q] + 1
+                        if t - eq[E_WINDOW] > window:
+                            eq[E_WINDOW] = t
+                            count = 1
+                        window_count[q] = count
+                        if count > collapse_limit:
+                            status = STATUS_COLLAPSE
+                            status_info = q
+                        eq = predict(q, ki if p == 0 else kj, eq, t, True, kin, head, ncell, size, L)
+                        ev[q] = eq
+                        tournament.update(q, event_time(eq), tree_time, tree_id, leaves)
+        counters[C_COLLISIONS], counters[C_CROSSINGS] = collisions, crossings
+        counters[C_STALE], counters[C_EVENTS] = stale, events
+        counters[C_STATUS], counters[C_STATUS_INFO] = status, status_info
+        box[B_NOW] = now
+        energy_lost[0] = lost
     return ti.Vector([ti.cast(counters[C_COLLISIONS], ti.f64), box[B_NOW], tree_time[1],
                       ti.cast(counters[C_STATUS], ti.f64), ti.cast(counters[C_STATUS_INFO], ti.f64),
                       energy_lost[0], 0.0, 0.0], dt=ti.f64)
 
 
 @ti.kernel
-def scale_velocities(factor: ti.f64, drift: vec3, kin: vec8a, spin: vec3a):
-    """v <- (v - drift) factor and w <- w factor; clocks restart at 0 (all equal before).
-    ``drift`` is the mean velocity, zero but for round-off (see Engine._begin_rescale)."""
+def scale_velocities(factor: ti.f64, drift: vec3, kin: vec8a, ev: vec8a):
+    """v <- (v - drift) factor and w <- w factor; clocks restart at 0 (all equal before), and
+    so do the collapse windows. ``drift`` is the mean velocity, zero but for round-off (see
+    Engine._begin_rescale)."""
     for i in kin:
         k = kin[i]
+        e = ev[i]
         for a in ti.static(range(3)):
             k[3 + a] = (k[3 + a] - drift[a]) * factor
+            e[E_SPIN + a] = e[E_SPIN + a] * factor
         k[K_CLOCK] = 0.0
+        e[E_WINDOW] = -INF
         kin[i] = k
-        spin[i] = spin[i] * factor
+        ev[i] = e
 
 
 class EventDrivenEngine(Engine):
@@ -513,20 +555,19 @@ class EventDrivenEngine(Engine):
             return a
 
         self.kin = ti.Vector.ndarray(8, ti.f64, shape=n)
-        self.info = ti.Vector.ndarray(8, ti.i32, shape=n)
-        self.times = ti.Vector.ndarray(2, ti.f64, shape=n)
+        self.ev = ti.Vector.ndarray(8, ti.f64, shape=n)
         self.head = arr(ti.i32, self.ncell ** 3, NONE)
         self.tree_time = arr(ti.f64, 2 * self.leaves, INF)
         self.tree_id = arr(ti.i32, 2 * self.leaves, 0)
         self.last_collision = arr(ti.f64, n if self.rule.tc else 1, -INF)  # physical time
-        self.window_start, self.window_count = arr(ti.f64, n, -INF), arr(ti.i32, n, 0)
+        self.window_count = arr(ti.i32, n, 0)
         self.counter_array = arr(ti.i64, 6, 0)
         self.energy_lost_array = arr(ti.f64, 1, 0.0)
         self.quat = st.orientation if st.orientation is not None else ti.Vector.ndarray(4, ti.f64, shape=1)
         self.box = ti.ndarray(ti.f64, shape=11)
         self._energy_lost = 0.0
         self._write_box()
-        load(st.position, st.velocity, self.kin, self.info, self.head, self.box)
+        load(st.position, st.velocity, st.spin, self.kin, self.ev, self.head, self.box)
         self._predict_all()
         self._run(t_stop=0.0, collision_stop=0, max_events=0)  # compile now, outside timings
         self._export()
@@ -540,20 +581,18 @@ class EventDrivenEngine(Engine):
         self.box.from_numpy(np.array(values, dtype=np.float64))
 
     def _predict_all(self) -> None:
-        predict_all(self.kin, self.info, self.times, self.head, self.tree_time, self.tree_id,
-                    self.box, self.leaves)
+        predict_all(self.kin, self.ev, self.head, self.tree_time, self.tree_id, self.box, self.leaves)
 
     def _run(self, t_stop: float, collision_stop: int, max_events: int) -> np.ndarray:
         st, r = self.state, self.rule
-        return run_events(self.kin, st.spin, self.quat, self.info, self.times, self.head,
-                   self.tree_time, self.tree_id, self.last_collision, self.window_start, self.window_count,
-                   self.box, self.counter_array, self.energy_lost_array,
-                   self.leaves, t_stop, collision_stop, max_events, self.collapse_limit,
-                   r.rough, r.friction, r.tc, st.orientation is not None)
+        return run_events(self.kin, self.ev, self.quat, self.head, self.tree_time, self.tree_id,
+                          self.last_collision, self.window_count, self.box, self.counter_array,
+                          self.energy_lost_array, self.leaves, t_stop, collision_stop, max_events,
+                          self.collapse_limit, r.rough, r.friction, r.tc, st.orientation is not None)
 
     def _export(self) -> None:
         st = self.state
-        export(self._now, self.kin, st.position, st.velocity, st.spin, st.clock, self.quat,
+        export(self._now, self.kin, self.ev, st.position, st.velocity, st.spin, st.clock, self.quat,
                st.orientation is not None)
 
     def _check_status(self, status: int, sphere: int) -> None:
@@ -591,8 +630,7 @@ class EventDrivenEngine(Engine):
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale) and re-predict every sphere."""
         factor, drift = self._begin_rescale()
-        self.window_start.fill(-INF)
-        scale_velocities(factor, drift, self.kin, self.state.spin)
+        scale_velocities(factor, drift, self.kin, self.ev)
         self._write_box()
         self._export()
         self._predict_all()
