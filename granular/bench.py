@@ -45,6 +45,7 @@ import numpy as np
 from . import __version__
 from .machine import cpu_model
 from .scene import Scene, load_scene_text, scene_text
+from .simulation import Simulation
 
 SECTIONS = ("throughput", "features")
 IDLE = 1e12  # collisions per particle between firings of an observer that is present but idle
@@ -233,28 +234,13 @@ def build_engine(kind: str, state, scene: Scene, rough: bool | None = None):
     return SteppedEngine(**common, settings=scene.engine)
 
 
-class TimedRun:
+class TimedRun(Simulation):
     """An engine and its observers, advanced by whole repeats (the loop of Simulation.run,
     without its forced first and last look, so a repeat times only the scheduled work)."""
 
     def __init__(self, scene: Scene, engine, observers=()):
-        self.scene, self.engine, self.state = scene, engine, engine.state
-        self.observers = list(observers)
-        self._observables = None
+        super().__init__(scene=scene, state=engine.state, engine=engine, observers=list(observers))
         self.seen = 0
-
-    # what observers read
-    @property
-    def ratio_theory(self) -> float:
-        from . import theory
-
-        c, k = self.scene.collision, self.scene.system.inertia_factor
-        return theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, k)
-
-    def observables(self) -> dict:
-        if self._observables is None:
-            self._observables = self.engine.observables()
-        return self._observables
 
     def advance(self, collisions: int) -> tuple[float, int, int]:
         """Advance by at least ``collisions``; returns (wall seconds, collisions, steps)."""
