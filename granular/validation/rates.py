@@ -39,7 +39,7 @@ def rate_jobs(quick: bool) -> list[Job]:
 
 
 def enskog_jobs(quick: bool) -> list[Job]:
-    n, seeds, span = (500, 2, 5.0) if quick else (2000, 3, 20.0)
+    n, seeds, span = (500, 2, 5.0) if quick else (2000, 6, 20.0)
     out = []
     for phi in ENSKOG_PHI:
         for seed in range(1, seeds + 1):

@@ -30,15 +30,15 @@ class Section:
     name: str
     jobs: Callable[[bool], list[Job]]
     report: Callable[[list[dict], int, Path], tuple[str, str]]   # (markdown, headline)
-    minutes_full: float        # its share of a full run's wall time (8 min, 2 workers, this 2-core machine)
+    minutes_full: float        # its share of a full run's wall time (1.8 min, 2 workers, this 2-core machine, quiet)
 
 
 SECTIONS = (
-    Section("figures", figures.jobs, figures.report, 4.0),
-    Section("initial_rates", rates.rate_jobs, rates.rate_report, 0.7),
-    Section("ratio", ratio.jobs, ratio.report, 1.5),
-    Section("enskog", rates.enskog_jobs, rates.enskog_report, 0.5),
-    Section("engines", engines.jobs, engines.report, 1.3),
+    Section("figures", figures.jobs, figures.report, 1.0),
+    Section("initial_rates", rates.rate_jobs, rates.rate_report, 0.2),
+    Section("ratio", ratio.jobs, ratio.report, 0.3),
+    Section("enskog", rates.enskog_jobs, rates.enskog_report, 0.1),
+    Section("engines", engines.jobs, engines.report, 0.2),
 )
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 
