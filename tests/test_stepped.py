@@ -83,6 +83,10 @@ def test_exact_rule_reproduces_edmd_sequence(beta):
     c = eng.counters()
     assert c["repairs"] == 0 and c["violations"] == 0
     assert c["rounds"] > 0 and c["collisions_per_round"] > 1.0
+    # the steps flown: positive, and (T only falls here, so the asked step only grows) no
+    # longer on average than the step asked for now
+    assert 0.0 < c["mean_step_flown"] <= c["step_length"] * (1 + 1e-12)
+    assert c["mean_step_flown"] * c["steps"] == pytest.approx(eng.time)
 
 
 def test_serial_repair_reproduces_edmd_sequence(monkeypatch):

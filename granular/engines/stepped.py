@@ -636,7 +636,7 @@ class SteppedEngine(Engine):
         self._rid = 0
         self.stats = dict(steps=0, rounds=0, parallel_collisions=0, rebuilds=0, violations=0,
                           late_collisions=0, repairs=0, deadlocks=0, redone_steps=0,
-                          serial_collisions=0)
+                          serial_collisions=0, time_stepped=0.0)
         self._largest_overlap = 0.0
         st.clock.fill(0.0)
         self._write_par()
@@ -809,6 +809,7 @@ class SteppedEngine(Engine):
                 self._copy(forward=True)
                 fresh = True
         self.stats["steps"] += 1
+        self.stats["time_stepped"] += (t1 - self._now) * st.velocity_scale
         self._now = t1
         return t1
 
@@ -869,4 +870,6 @@ class SteppedEngine(Engine):
                 "serial_collisions": s["serial_collisions"], "largest_overlap": self._largest_overlap,
                 "skin": self.skin, "neighbour_capacity": self.cap,
                 "step_length": self._dt * self.state.velocity_scale,
+                # steps are cut short at stops and halved when fresh lists cannot hold them
+                "mean_step_flown": s["time_stepped"] / s["steps"] if s["steps"] else 0.0,
                 "velocity_scale": self.state.velocity_scale}
