@@ -79,6 +79,14 @@ def _stress(args) -> int:
     return 0 if all(o.passed for o in outcomes) else 1
 
 
+def _at_least_one(option: str, value: int | None) -> bool:
+    """An optional count given on the command line is absent or >= 1 (else say so on stderr)."""
+    if value is not None and value < 1:
+        print(f"granular: error: {option} must be at least 1, got {value}", file=sys.stderr)
+        return False
+    return True
+
+
 def _add_validate(sub) -> None:
     from .validation.report import SECTION_NAMES
 
@@ -96,11 +104,12 @@ def _add_validate(sub) -> None:
 def _validate(args) -> int:
     from .validation.report import run_validation
 
-    if args.workers is not None and args.workers < 1:
-        print("granular: error: --workers must be at least 1", file=sys.stderr)
+    if not _at_least_one("--workers", args.workers):
         return 2
     return run_validation(args.out, quick=args.quick, workers=args.workers, sections=args.sections,
                           resume=args.resume)
+
+
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="kernel throughput against N and phi, and the cost of each optional feature",
                        description="Time both engines on this machine and write bench.json, bench.md and "
@@ -125,11 +134,7 @@ def _bench(args) -> int:
         print(f"granular: error: unknown bench section {unknown[0]!r}; sections: {', '.join(known)}",
               file=sys.stderr)
         return 2
-    if args.workers is not None and args.workers < 1:
-        print(f"granular: error: --workers must be at least 1, got {args.workers}", file=sys.stderr)
-        return 2
-    if args.repeats is not None and args.repeats < 1:
-        print(f"granular: error: --repeats must be at least 1, got {args.repeats}", file=sys.stderr)
+    if not (_at_least_one("--workers", args.workers) and _at_least_one("--repeats", args.repeats)):
         return 2
     if args.out.exists() and not args.out.is_dir():
         print(f"granular: error: --out {args.out} exists and is not a folder", file=sys.stderr)
