@@ -110,6 +110,31 @@ def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
     assert_same_sequence(reference, eng.collision_record(), n)
 
 
+def test_renewed_candidates_equal_a_full_prediction():
+    """After each rebuild the candidates come from the new pairs only (renew_candidates); they
+    must be what predicting every sphere over its whole new list gives."""
+    from granular.engines import stepped as stepped_module
+
+    scene, fresh = start(n=400, phi=0.3, beta=0.0, seed=8)
+    eng = stepped(scene, fresh())
+    checked = 0
+    for k in range(1, 6):
+        eng.advance(until_collisions=k * 200)
+        eng._rebuild(eng._dt)  # all clocks equal here: a rebuild as at a step's start
+        assert eng.stats["rebuilds"] > 1
+        renewed_t, renewed_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
+        st = eng.state
+        stepped_module.predict_all(st.position, st.velocity, st.clock, eng.nbr, eng.nn, eng.cand_t,
+                                   eng.cand_p, eng.lc, eng.par, eng.cap)
+        full_t, full_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
+        assert np.array_equal(renewed_p, full_p)
+        finite = np.isfinite(full_t)
+        assert np.array_equal(finite, np.isfinite(renewed_t))
+        assert np.allclose(renewed_t[finite], full_t[finite], rtol=0, atol=1e-12)
+        checked += int(finite.sum())
+    assert checked > 1000
+
+
 def test_long_steps_stay_exact():
     """Steps of two mean free times: many rounds per step, still edmd's sequence."""
     n = 300

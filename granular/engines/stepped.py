@@ -6,23 +6,26 @@ collision ``(cand_t, cand_p)`` with a partner from its Verlet list. Round after 
 conflict-free pairs is resolved in parallel, until no candidate lies before the step's end:
 
 * ``exact``: pair (i, j) is resolved when p_i = j, p_j = i and t_i is no later than the candidate
-  of every sphere in the lists of i and j (the local-minimum rule). A pair found overlapping at its
-  common clock (beyond round-off) betrays an out-of-order event: the step is then restored from
-  its checkpoint and replayed serially (an event-driven loop inside the step), so the result is
-  exact. A deadlock (ties) is repaired the same way.
+  of every other sphere in the lists of i and j (the local-minimum rule). A pair found overlapping
+  at its common clock (beyond round-off) betrays an out-of-order event: the step is then restored
+  from its checkpoint and replayed serially (an event-driven loop inside the step), so the result
+  is exact. A deadlock (ties) is repaired the same way.
 * ``mutual``: pair (i, j) is resolved when each is the other's earliest candidate. Faster per
   round, approximate: every overlap found is counted (``violations``) and resolved at once.
 
 Re-prediction after a round touches only the collided spheres and their neighbours: a sphere's
 candidate can only be invalidated by its partner colliding, and only a collided sphere can offer
-an earlier one. Candidates stay valid across steps (they are absolute times); they are recomputed
-for everyone only after a list rebuild.
+an earlier one. Candidates stay valid across steps (they are absolute times) and across list
+rebuilds: a rebuild computes pair times only for the pairs new in the lists (renew_candidates).
 
-Verlet lists (cut-off 1 + skin) are rebuilt in parallel from a cell list (counting sort by cell)
-when the two largest displacements since the last build could add up to more than the skin
-before the step's end; after the step the bound is checked again with the path actually flown
-(collisions can speed a sphere up), and a step that broke it is restored and redone with fresh
-lists. Everything is f64 (``precision = "f32"`` is refused, naming the field).
+Verlet lists (cut-off 1 + skin) are rebuilt in parallel from a cell list (counting sort by cell,
+positions copied in cell order) when the two largest displacements since the last build could
+add up to more than the skin before the step's end; after the step the bound is checked again
+with the path actually flown (collisions can speed a sphere up), and a step that broke it is
+restored and redone with fresh lists. The automatic skin covers what the two fastest spheres
+close in ``list_steps`` steps (1 by default: one rebuild per step was the fastest choice at
+N = 256 000, phi = 0.1 and 0.3, against 1.5 and 2; bench/stepped_bench.py). Everything is f64
+(``precision = "f32"`` is refused, naming the field).
 
 Candidate pair times are computed canonically (lower index first), both spheres brought to their
 common clock, so that i and j see bit-identical times.
@@ -48,6 +51,7 @@ vec4a = ti.types.ndarray(dtype=vec4, ndim=1)
 
 INF = math.inf
 NONE = -1
+SKIN_MARGIN = 1.05  # the auto skin's margin over the two fastest spheres' approach
 OVERLAP_TOL = 1e-9  # |r|^2 - 1 below -OVERLAP_TOL at a common clock: an out-of-order event
 
 # small i32 counters ``lc`` (list lengths and flags, reset per round or per step)
@@ -117,8 +121,10 @@ def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L:
 
 
 @ti.kernel
-def scatter_cells(cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: i32a):
-    """Prefix sum of the counts (serial: one pass over the cells) and the scatter by cell."""
+def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: i32a,
+                  sorted_pos: vec3a):
+    """Prefix sum of the counts (serial: one pass over the cells) and the scatter by cell, with
+    a copy of the positions in cell order (the list build then reads memory in sequence)."""
     ti.loop_config(serialize=True)
     for c in range(count.shape[0]):
         if c == 0:
@@ -128,69 +134,137 @@ def scatter_cells(cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: 
         c = cell[i]
         slot = start[c] + ti.atomic_add(fill[c], 1)
         sorted_ids[slot] = i
+        sorted_pos[slot] = pos[i]
+
+
+@ti.func
+def neighbour_cell(g, d, ncell, L):
+    """Cell coordinate g + d (d in -1, 0, 1) wrapped into the box, and the shift that brings
+    the neighbour cell's positions next to cell g (positions lie in [0, L), ncell >= 3)."""
+    x = g + d
+    shift = 0.0
+    if x < 0:
+        x += ncell
+        shift = -L
+    elif x >= ncell:
+        x -= ncell
+        shift = L
+    return x, shift
+
+
+@ti.func
+def scan_slots(i, q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, cut2, cap):
+    """Append to i's list every sphere in slots [lo, hi) within sqrt(cut2) (their positions
+    moved by ``shift``, a periodic image); returns the new count (which may exceed cap)."""
+    d0 = shift - ri
+    for s in range(lo, hi):
+        # branch-free: the slot is written every time, kept only if accepted
+        dr = sorted_pos[s] + d0
+        if m < cap:
+            nbr[i * cap + m] = sorted_ids[s]
+        m += ti.select((dr.dot(dr) < cut2) & (s != q), 1, 0)
+    return m
 
 
 @ti.kernel
-def build_lists(pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
+def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
                 lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32):
-    """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3)."""
+    """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3),
+    the periodic image taken per neighbour cell (no rounding per pair). The three cells of a
+    row are one run of slots unless the row wraps around the box."""
     L = par[P_L]
     cut2 = par[P_CUT2]
-    for q in range(pos.shape[0]):
+    for q in range(sorted_pos.shape[0]):
         i = sorted_ids[q]  # cell order: neighbouring spheres are read together
-        ri = pos[i]
+        ri = sorted_pos[q]
         c = cell[i]
         gx = c % ncell
         gy = (c // ncell) % ncell
         gz = c // (ncell * ncell)
         m = 0
         for dz in range(-1, 2):
-            z = wrap_cell(gz + dz, ncell)
+            z, sz = neighbour_cell(gz, dz, ncell, L)
             for dy in range(-1, 2):
-                y = wrap_cell(gy + dy, ncell)
-                for dx in range(-1, 2):
-                    cc = wrap_cell(gx + dx, ncell) + ncell * (y + ncell * z)
-                    for s in range(start[cc], start[cc + 1]):
-                        j = sorted_ids[s]
-                        dr = nearest_image(pos[j] - ri, L)
-                        if dr.dot(dr) < cut2 and j != i:
-                            if m < cap:
-                                nbr[i * cap + m] = j
-                            m += 1
+                y, sy = neighbour_cell(gy, dy, ncell, L)
+                row = ncell * (y + ncell * z)
+                if gx >= 1 and gx <= ncell - 2:
+                    shift = ti.Vector([0.0, sy, sz], dt=ti.f64)
+                    m = scan_slots(i, q, ri, shift, start[row + gx - 1], start[row + gx + 2], m,
+                                   sorted_pos, sorted_ids, nbr, cut2, cap)
+                else:
+                    for dx in range(-1, 2):
+                        x, sx = neighbour_cell(gx, dx, ncell, L)
+                        shift = ti.Vector([sx, sy, sz], dt=ti.f64)
+                        m = scan_slots(i, q, ri, shift, start[row + x], start[row + x + 1], m,
+                                       sorted_pos, sorted_ids, nbr, cut2, cap)
         nn[i] = ti.min(m, cap)
         if m > cap:
             ti.atomic_max(lc[L_OVERFLOW], m)
 
 
+BOUND_CHUNKS = 64  # displacement_bound reduces per chunk first: no contended atomics
+
+
+@ti.func
+def top2(m1, m2, d):
+    """(m1, m2) the two largest values seen (as a multiset) after seeing d."""
+    if d > m1:
+        m2 = m1
+        m1 = d
+    elif d > m2:
+        m2 = d
+    return m1, m2
+
+
 @ti.kernel
-def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f64a, dtmp: f64a,
+def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f64a, chunk: f64a,
                        dt: ti.f64, use_path: ti.i32, out: f64a):
-    """out[0], out[1] = the two largest bounds on a sphere's displacement since the last build
+    """out[0] >= out[1]: the two largest bounds on a sphere's displacement since the last build
     over the step: |r_i - ref_i| at the step's start plus |v_i| dt (before the step, use_path = 0,
-    which also stores the start displacement) or plus the path actually flown (after it)."""
+    which also stores the start displacement) or plus the path actually flown (after it).
+    Reduced per chunk, then serially over the chunks (float atomics on one word serialise)."""
+    n = pos.shape[0]
+    per = (n + BOUND_CHUNKS - 1) // BOUND_CHUNKS
+    for c in range(BOUND_CHUNKS):
+        m1, m2 = 0.0, 0.0
+        for i in range(c * per, ti.min(n, (c + 1) * per)):
+            d = 0.0
+            if use_path:
+                d = dstart[i] + path[i]
+            else:
+                d0 = (pos[i] - ref[i]).norm()
+                dstart[i] = d0
+                d = d0 + vel[i].norm() * dt
+            m1, m2 = top2(m1, m2, d)
+        chunk[2 * c] = m1
+        chunk[2 * c + 1] = m2
+    ti.loop_config(serialize=True)
     for k in range(1):
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = 0.0
-    for i in pos:
-        d = 0.0
-        if use_path:
-            d = dstart[i] + path[i]
-        else:
-            d0 = (pos[i] - ref[i]).norm()
-            dstart[i] = d0
-            d = d0 + vel[i].norm() * dt
-        dtmp[i] = d
-        ti.atomic_max(out[0], d)
-    for i in pos:
-        d = dtmp[i]
-        if d < out[0]:
-            ti.atomic_max(out[1], d)
-        else:
-            ti.atomic_add(out[2], 1.0)
+        m1, m2 = 0.0, 0.0
+        for c in range(2 * BOUND_CHUNKS):
+            m1, m2 = top2(m1, m2, chunk[c])
+        out[0] = m1
+        out[1] = m2
+
+
+@ti.kernel
+def top_speeds(vel: vec3a, chunk: f64a, out: f64a):
+    """out[0] >= out[1]: the two largest speeds (reduced per chunk, as displacement_bound)."""
+    n = vel.shape[0]
+    per = (n + BOUND_CHUNKS - 1) // BOUND_CHUNKS
+    for c in range(BOUND_CHUNKS):
+        m1, m2 = 0.0, 0.0
+        for i in range(c * per, ti.min(n, (c + 1) * per)):
+            m1, m2 = top2(m1, m2, vel[i].norm())
+        chunk[2 * c] = m1
+        chunk[2 * c + 1] = m2
+    ti.loop_config(serialize=True)
     for k in range(1):
-        if out[2] > 1.5:  # the largest value is shared
-            out[1] = out[0]
+        m1, m2 = 0.0, 0.0
+        for c in range(2 * BOUND_CHUNKS):
+            m1, m2 = top2(m1, m2, chunk[c])
+        out[0] = m1
+        out[1] = m2
 
 
 # --------------------------------------------------------------------------- prediction
@@ -251,6 +325,39 @@ def predict_all(pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t
             ti.atomic_add(lc[L_VIOL], v)
 
 
+@ti.kernel
+def renew_candidates(pos: vec3a, vel: vec3a, clock: f64a, ref_old: vec3a, nbr: i32a, nn: i32a,
+                     cand_t: f64a, cand_p: i32a, par: f64a, old_cut2: ti.f64, cap: ti.i32):
+    """Candidates after a rebuild, computing pair times only for the pairs new in the lists.
+
+    A sphere's candidate is the earliest contact over its old list (kept so by every
+    re-prediction), and a pair was in the old list iff its reference positions were closer
+    than the old cut-off (tested here with a relative margin of 1e-12, so that a pair on the
+    edge counts as new and is computed). So the new candidate is the old one or an earlier
+    contact with a new pair; a sphere whose partner left its list is predicted in full."""
+    L = par[P_L]
+    margin2 = old_cut2 * (1.0 - 1e-12)
+    for i in pos:
+        bt = cand_t[i]
+        bp = cand_p[i]
+        found = bp == NONE
+        for m in range(nn[i]):
+            j = nbr[i * cap + m]
+            if j == bp:
+                found = True
+            d = nearest_image(ref_old[j] - ref_old[i], L)
+            if d.dot(d) >= margin2:
+                t, f = pair_time(i, j, pos, vel, clock, L)
+                if earlier(t, j, bt, bp):
+                    bt = t
+                    bp = j
+        if found:
+            cand_t[i] = bt
+            cand_p[i] = bp
+        else:
+            predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+
+
 # --------------------------------------------------------------------------- rounds
 @ti.func
 def select(i, t1, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, cap, exact: ti.template()):
@@ -262,12 +369,19 @@ def select(i, t1, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, cap, exact: t
         if j > i and cand_p[j] == i:
             ok = True
             if ti.static(exact):
+                # the partners themselves are skipped: their candidate is this pair, whose time
+                # each may have computed at another moment (a last-bit difference would deadlock)
                 for m in range(nn[i]):
-                    if cand_t[nbr[i * cap + m]] < t:
+                    k = nbr[i * cap + m]
+                    if k != j and cand_t[k] < t:
                         ok = False
-                for m in range(nn[j]):
-                    if cand_t[nbr[j * cap + m]] < t:
-                        ok = False
+                        break
+                if ok:
+                    for m in range(nn[j]):
+                        k = nbr[j * cap + m]
+                        if k != i and cand_t[k] < t:
+                            ok = False
+                            break
     return ok
 
 
@@ -552,7 +666,8 @@ class SteppedEngine(Engine):
     """Parallel time-stepped engine (see the module docstring).
 
     ``settings`` is the scene's ``[engine]`` section (rule, step_fraction, skin, precision);
-    ``resolution``, ``step_fraction`` and ``skin`` override it (tests, benchmarks).
+    ``resolution``, ``step_fraction`` and ``skin`` override it (tests, benchmarks);
+    ``list_steps`` is how many steps the automatic skin lets a list last.
     ``record=True`` keeps every collision (pair, physical time) for tests, see
     :meth:`collision_record`. More than ``max_rounds`` rounds in one step is taken for
     inelastic collapse.
@@ -566,6 +681,7 @@ class SteppedEngine(Engine):
 
     def __init__(self, *args, settings=None, resolution: str | None = None,
                  step_fraction: float | None = None, skin: float | None = None,
+                 list_steps: float = 1.0,
                  record: bool = False, record_capacity: int = 1_000_000, max_rounds: int = 100_000,
                  **kwargs):
         super().__init__(*args, **kwargs)
@@ -580,6 +696,7 @@ class SteppedEngine(Engine):
         self.exact = self.resolution == "exact"
         self.step_fraction = step_fraction or get("step_fraction", 0.25)
         self.fixed_skin = skin if skin is not None else get("skin", None)
+        self.list_steps = list_steps
         self.max_rounds = max_rounds
         self.record = record
 
@@ -605,16 +722,18 @@ class SteppedEngine(Engine):
         self.quat = st.orientation if self.orientation else ti.Vector.ndarray(4, ti.f64, shape=1)
         self.last = arr(ti.f64, n if r.tc else 1, -INF)  # physical time of the last collision
         self.cand_t, self.cand_p = arr(ti.f64, n, INF), arr(ti.i32, n, NONE)
-        self.path, self.dstart, self.dtmp = arr(ti.f64, n), arr(ti.f64, n), arr(ti.f64, n)
-        self.ref = vec(n)
+        self.path, self.dstart = arr(ti.f64, n), arr(ti.f64, n)
+        self.bound_chunks = arr(ti.f64, 2 * BOUND_CHUNKS)
+        self.ref, self.ref_old = vec(n), vec(n)
         self.cell, self.sorted_ids = arr(ti.i32, n), arr(ti.i32, n)
+        self.sorted_pos = vec(n)
         self.col_mark, self.touch_mark, self.pend_mark = (arr(ti.i32, n, -1) for _ in range(3))
         self.pend, self.pend_next, self.touched = arr(ti.i32, n), arr(ti.i32, n), arr(ti.i32, n)
         self.pair_i, self.pair_j = arr(ti.i32, n // 2 + 1), arr(ti.i32, n // 2 + 1)
         self.lc = arr(ti.i32, 8)
         self.tot = arr(ti.i64, 2)
         self.energy = arr(ti.f64, 1)
-        self.bound = arr(ti.f64, 3)
+        self.bound = arr(ti.f64, 2)
         self.gap = arr(ti.f64, 1)
         self.par = ti.ndarray(ti.f64, shape=9)
         self.nn = arr(ti.i32, n)
@@ -638,6 +757,7 @@ class SteppedEngine(Engine):
                           late_collisions=0, repairs=0, deadlocks=0, redone_steps=0,
                           serial_collisions=0, time_stepped=0.0)
         self._largest_overlap = 0.0
+        self._candidates_valid = False  # False until predicted, and after a rescale
         st.clock.fill(0.0)
         self._write_par()
         self._dt = self._step_length()
@@ -660,20 +780,24 @@ class SteppedEngine(Engine):
         return self.step_fraction * theory.mean_free_time(self.phi, t_internal)
 
     def _auto_skin(self, dt: float) -> float:
-        """Verlet skin: the scene's, or twice the distance a fast sphere (4 thermal speeds)
-        flies in a step, kept between 0.1 and what the box allows."""
+        """Verlet skin: the scene's, or what the two fastest spheres close in ``list_steps``
+        steps (so that a list lasts that long), kept between 0.1 and what the box allows."""
         if self.fixed_skin is not None:
             return min(self.fixed_skin, self.max_skin)
-        t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
-        s = 2.0 * 4.0 * math.sqrt(max(t_internal, 0.0)) * (dt if math.isfinite(dt) else 0.0)
+        top_speeds(self.state.velocity, self.bound_chunks, self.bound)
+        v1, v2 = self.bound.to_numpy()
+        s = SKIN_MARGIN * self.list_steps * (v1 + v2) * (dt if math.isfinite(dt) else 0.0)
         return min(max(s, 0.1), self.max_skin)
 
     def _rebuild(self, dt: float) -> None:
-        """Verlet lists from a cell list (counting sort), then candidates for everyone."""
+        """Verlet lists from a cell list (counting sort), then the candidates: renewed from
+        the new pairs only while they are valid, else predicted for everyone."""
         st = self.state
+        old_cut2 = (1.0 + self.skin) ** 2
         self.skin = self._auto_skin(dt)
         self._write_par()
         L = st.box_length
+        self.ref, self.ref_old = self.ref_old, self.ref  # the last build's references, kept
         ncell = max(3, int(math.floor(L / (1.0 + self.skin))))
         if ncell != self.ncell:
             self.ncell = ncell
@@ -681,13 +805,14 @@ class SteppedEngine(Engine):
             self.fill = ti.ndarray(ti.i32, shape=ncell ** 3)
             self.start = ti.ndarray(ti.i32, shape=ncell ** 3 + 1)
         wrap_and_bin(st.position, self.ref, self.cell, self.count, self.fill, L, ncell)
-        scatter_cells(self.cell, self.count, self.start, self.fill, self.sorted_ids)
+        scatter_cells(st.position, self.cell, self.count, self.start, self.fill, self.sorted_ids,
+                      self.sorted_pos)
         if self.cap == 0:
             expected = 4.0 / 3.0 * math.pi * (1.0 + self.skin) ** 3 * 6 * self.phi / math.pi
             self._set_cap(int(2 * expected * theory.contact_value(self.phi) + 8))
         while True:
             self.lc.fill(0)
-            build_lists(st.position, self.cell, self.start, self.sorted_ids, self.nbr, self.nn,
+            build_lists(self.sorted_pos, self.cell, self.start, self.sorted_ids, self.nbr, self.nn,
                         self.lc, self.par, ncell, self.cap)
             need = int(self.lc.to_numpy()[L_OVERFLOW])
             if need <= self.cap:
@@ -696,8 +821,13 @@ class SteppedEngine(Engine):
         self.stats["rebuilds"] += 1
         self.dstart.fill(0.0)
         self.lc.fill(0)
-        predict_all(st.position, st.velocity, st.clock, self.nbr, self.nn, self.cand_t, self.cand_p,
-                    self.lc, self.par, self.cap)
+        if self._candidates_valid:
+            renew_candidates(st.position, st.velocity, st.clock, self.ref_old, self.nbr, self.nn,
+                             self.cand_t, self.cand_p, self.par, old_cut2, self.cap)
+        else:
+            predict_all(st.position, st.velocity, st.clock, self.nbr, self.nn, self.cand_t,
+                        self.cand_p, self.lc, self.par, self.cap)
+            self._candidates_valid = True
 
     def _set_cap(self, cap: int) -> None:
         self.cap = cap
@@ -714,7 +844,7 @@ class SteppedEngine(Engine):
 
     def _bound(self, dt: float, use_path: bool) -> float:
         st = self.state
-        displacement_bound(st.position, st.velocity, self.ref, self.dstart, self.path, self.dtmp,
+        displacement_bound(st.position, st.velocity, self.ref, self.dstart, self.path, self.bound_chunks,
                            dt if math.isfinite(dt) else 0.0, int(use_path), self.bound)
         b = self.bound.to_numpy()
         return float(b[0] + b[1])
@@ -846,6 +976,7 @@ class SteppedEngine(Engine):
         scale_velocities(factor, drift, st.velocity, st.spin, st.clock, self.rule.rough)
         self._write_par()
         self._dt = self._step_length()
+        self._candidates_valid = False  # times restart at 0 with new velocities
         self._rebuild(self._dt)
 
     def collision_record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
