@@ -32,9 +32,20 @@ until_collisions_per_particle = 1
 """
 
 
+def warm_serial_repair(eng):
+    """Load the serial repair's kernel before the timing (else the first repair inside the
+    timed run pays for it): one step of the engine replayed serially, then thrown away."""
+    eng._copy(forward=True)
+    eng._serial(eng._now + eng._dt)
+    eng._copy(forward=False)
+    eng.stats["serial_collisions"] = 0
+
+
 def measure(make, n, cpp):
     """Build the engine (compiles), warm up 0.2 collisions per particle, then time ``cpp``."""
     eng = make()
+    if hasattr(eng, "_serial"):
+        warm_serial_repair(eng)
     eng.advance(until_collisions=eng.collisions + max(1, int(0.2 * n / 2)))
     c0, t0 = eng.collisions, time.perf_counter()
     eng.advance(until_collisions=c0 + int(cpp * n / 2))

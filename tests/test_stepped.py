@@ -90,8 +90,9 @@ def test_exact_rule_reproduces_edmd_sequence(beta):
 
 
 def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
-    """Every step declared out of order: the whole run goes through restore + serial replay."""
-    from granular.engines.stepped import SteppedEngine
+    """Every step declared out of order: the whole run goes through restore, halving and serial
+    replay."""
+    from granular.engines.stepped import MAX_SPLITS, SteppedEngine
 
     n = 200
     scene, fresh = start(n=n, beta=0.0, seed=4)
@@ -106,7 +107,41 @@ def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
     monkeypatch.setattr(SteppedEngine, "_parallel_rounds", always_overlap)
     eng = stepped(scene, fresh(), record=True)
     eng.advance(until_collisions=count)
-    assert eng.counters()["repairs"] == eng.counters()["steps"]
+    c = eng.counters()
+    # each step halved MAX_SPLITS times, every piece found out of order, the last replayed serially
+    assert c["split_repairs"] == c["steps"] * (2 ** MAX_SPLITS - 1)
+    assert c["repairs"] == c["steps"] * (2 ** (MAX_SPLITS + 1) - 1)
+    assert c["serial_collisions"] == eng.collisions
+    assert_same_sequence(reference, eng.collision_record(), n)
+
+
+def test_split_repair_keeps_the_halves_resolved_in_parallel(monkeypatch):
+    """Each step's first try declared out of order: the halves are then resolved in parallel
+    (from the step's checkpoint and the mid-step one) and the sequence is still edmd's."""
+    from granular.engines.stepped import SteppedEngine
+
+    n = 300
+    scene, fresh = start(n=n, beta=0.0, seed=9)
+    count = 3 * n // 2
+    reference = edmd_sequence(scene, fresh(), count)
+    original_rounds, original_step = SteppedEngine._parallel_rounds, SteppedEngine._step
+
+    def step(self, t1):
+        self.tries = 0
+        return original_step(self, t1)
+
+    def first_try_fails(self, t1):
+        status = original_rounds(self, t1)
+        self.tries += 1
+        return "overlap" if self.tries == 1 else status
+
+    monkeypatch.setattr(SteppedEngine, "_step", step)
+    monkeypatch.setattr(SteppedEngine, "_parallel_rounds", first_try_fails)
+    eng = stepped(scene, fresh(), record=True)
+    eng.advance(until_collisions=count)
+    c = eng.counters()
+    assert c["split_repairs"] >= c["steps"] > 1
+    assert c["serial_collisions"] < eng.collisions / 2
     assert_same_sequence(reference, eng.collision_record(), n)
 
 

@@ -8,8 +8,9 @@ conflict-free pairs is resolved in parallel, until no candidate lies before the 
 * ``exact``: pair (i, j) is resolved when p_i = j, p_j = i and t_i is no later than the candidate
   of every other sphere in the lists of i and j (the local-minimum rule). A pair found overlapping
   at its common clock (beyond round-off) betrays an out-of-order event: the step is then restored
-  from its checkpoint and replayed serially (an event-driven loop inside the step), so the result
-  is exact. A deadlock (ties) is repaired the same way.
+  from its checkpoint and its two halves resolved the same way, each repaired again if need be;
+  below MAX_SPLITS halvings an interval is replayed serially (an event-driven loop over the
+  lists), so the result is exact. A deadlock (ties) is replayed serially at once.
 * ``mutual``: pair (i, j) is resolved when each is the other's earliest candidate. Faster per
   round, approximate: every overlap found is counted (``violations``) and resolved at once.
 
@@ -51,11 +52,12 @@ vec4a = ti.types.ndarray(dtype=vec4, ndim=1)
 
 INF = math.inf
 NONE = -1
+MAX_SPLITS = 4  # an exact step found out of order is halved at most this often, then replayed serially
 SKIN_MARGIN = 1.05  # the auto skin's margin over the two fastest spheres' approach
 OVERLAP_TOL = 1e-9  # |r|^2 - 1 below -OVERLAP_TOL at a common clock: an out-of-order event
 
 # small i32 counters ``lc`` (list lengths and flags, reset per round or per step)
-L_PEND, L_PAIRS, L_TOUCHED, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE = range(8)
+L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE = range(7)
 # i64 totals ``tot`` (part of the checkpoint)
 T_COLL, T_REC = 0, 1
 # f64 scalars ``par``
@@ -392,7 +394,6 @@ def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, n
     for k in range(1):
         lc[L_PEND] = 0
         lc[L_PAIRS] = 0
-        lc[L_TOUCHED] = 0
         lc[L_NEXT] = 0
     for i in cand_t:
         if cand_t[i] < t1:
@@ -469,64 +470,58 @@ def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p:
         col_mark[j] = rid
 
 
+@ti.func
+def join_pending(i, rid, t1, cand_t: f64a, pend_mark: i32a, pend_next: i32a, lc: i32a):
+    """Sphere i onto the next pending list if its candidate lies before t1 (once per round)."""
+    if cand_t[i] < t1:
+        if ti.atomic_max(pend_mark[i], rid) != rid:
+            pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
+
+
 @ti.kernel
 def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, pend_next: i32a,
-              touched: i32a, cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a,
+              cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a,
               nbr: i32a, nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, lc: i32a,
               par: f64a, cap: ti.i32, exact: ti.template()):
     """After a round, in one launch: new candidates for the collided spheres (full) and their
     neighbours (full if their partner collided, else only against the collided spheres), the
-    new pending list, and the next round's pairs."""
+    new pending list, and the next round's pairs. A neighbour is updated by whichever collided
+    sphere claims it first (touch_mark); the update reads only states, which no one writes
+    here, so the claims need no second pass."""
     L = par[P_L]
-    for q in range(2 * lc[L_PAIRS]):
-        i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
-        for m in range(nn[i]):
-            kk = nbr[i * cap + m]
-            if col_mark[kk] != rid:
-                if ti.atomic_max(touch_mark[kk], rid) != rid:
-                    touched[ti.atomic_add(lc[L_TOUCHED], 1)] = kk
+    for k in range(1):
+        lc[L_NEXT] = 0
     for q in range(2 * lc[L_PAIRS]):
         i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
         v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        for m in range(nn[i]):
+            kk = nbr[i * cap + m]
+            if col_mark[kk] != rid and ti.atomic_max(touch_mark[kk], rid) != rid:
+                p = cand_p[kk]
+                if p != NONE and col_mark[p] == rid:
+                    v += predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+                else:
+                    bt = cand_t[kk]
+                    bp = p
+                    for mm in range(nn[kk]):
+                        j = nbr[kk * cap + mm]
+                        if col_mark[j] == rid:
+                            t, f = pair_time(kk, j, pos, vel, clock, L)
+                            v += f
+                            if earlier(t, j, bt, bp):
+                                bt = t
+                                bp = j
+                    cand_t[kk] = bt
+                    cand_p[kk] = bp
+                join_pending(kk, rid, t1, cand_t, pend_mark, pend_next, lc)
+        join_pending(i, rid, t1, cand_t, pend_mark, pend_next, lc)
         if v > 0:
             ti.atomic_add(lc[L_VIOL], v)
-    for q in range(lc[L_TOUCHED]):
-        kk = touched[q]
-        p = cand_p[kk]
-        v = 0
-        if p != NONE and col_mark[p] == rid:
-            v = predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
-        else:
-            bt = cand_t[kk]
-            bp = p
-            for m in range(nn[kk]):
-                j = nbr[kk * cap + m]
-                if col_mark[j] == rid:
-                    t, f = pair_time(kk, j, pos, vel, clock, L)
-                    v += f
-                    if earlier(t, j, bt, bp):
-                        bt = t
-                        bp = j
-            cand_t[kk] = bt
-            cand_p[kk] = bp
-        if v > 0:
-            ti.atomic_add(lc[L_VIOL], v)
-    for k in range(1):
-        lc[L_NEXT] = 0
     for q in range(lc[L_PEND]):
-        i = pend[q]
-        if cand_t[i] < t1:
-            if ti.atomic_max(pend_mark[i], rid) != rid:
-                pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
-    for q in range(lc[L_TOUCHED]):
-        i = touched[q]
-        if cand_t[i] < t1:
-            if ti.atomic_max(pend_mark[i], rid) != rid:
-                pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
+        join_pending(pend[q], rid, t1, cand_t, pend_mark, pend_next, lc)
     for k in range(1):
         lc[L_PEND] = lc[L_NEXT]
         lc[L_PAIRS] = 0
-        lc[L_TOUCHED] = 0
         lc[L_ROUNDS] = lc[L_ROUNDS] + 1
     for q in range(lc[L_PEND]):
         i = pend_next[q]
@@ -605,16 +600,18 @@ def finish_step(t1: ti.f64, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spi
 
 
 @ti.kernel
-def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a, src_last: f64a,
-               src_quat: vec4a, src_t: f64a, src_p: i32a, src_tot: i64a, src_energy: f64a,
-               dst_pos: vec3a, dst_vel: vec3a, dst_spin: vec3a, dst_clock: f64a, dst_last: f64a,
-               dst_quat: vec4a, dst_t: f64a, dst_p: i32a, dst_tot: i64a, dst_energy: f64a,
+def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a, src_path: f64a,
+               src_last: f64a, src_quat: vec4a, src_t: f64a, src_p: i32a, src_tot: i64a,
+               src_energy: f64a, dst_pos: vec3a, dst_vel: vec3a, dst_spin: vec3a, dst_clock: f64a,
+               dst_path: f64a, dst_last: f64a, dst_quat: vec4a, dst_t: f64a, dst_p: i32a,
+               dst_tot: i64a, dst_energy: f64a,
                rough: ti.template(), tc: ti.template(), orientation: ti.template()):
-    """The checkpoint (state, candidates, totals) copied one way or the other."""
+    """A checkpoint (state, paths flown, candidates, totals) copied one way or the other."""
     for i in src_pos:
         dst_pos[i] = src_pos[i]
         dst_vel[i] = src_vel[i]
         dst_clock[i] = src_clock[i]
+        dst_path[i] = src_path[i]
         dst_t[i] = src_t[i]
         dst_p[i] = src_p[i]
         if ti.static(rough):
@@ -728,7 +725,7 @@ class SteppedEngine(Engine):
         self.cell, self.sorted_ids = arr(ti.i32, n), arr(ti.i32, n)
         self.sorted_pos = vec(n)
         self.col_mark, self.touch_mark, self.pend_mark = (arr(ti.i32, n, -1) for _ in range(3))
-        self.pend, self.pend_next, self.touched = arr(ti.i32, n), arr(ti.i32, n), arr(ti.i32, n)
+        self.pend, self.pend_next = arr(ti.i32, n), arr(ti.i32, n)
         self.pair_i, self.pair_j = arr(ti.i32, n // 2 + 1), arr(ti.i32, n // 2 + 1)
         self.lc = arr(ti.i32, 8)
         self.tot = arr(ti.i64, 2)
@@ -742,11 +739,9 @@ class SteppedEngine(Engine):
         self.ncell = 0
         self.skin = 0.0
         # the checkpoint
-        self.ck = dict(pos=vec(n), vel=vec(n), spin=vec(n if r.rough else 1), clock=arr(ti.f64, n),
-                       last=arr(ti.f64, n if r.tc else 1),
-                       quat=ti.Vector.ndarray(4, ti.f64, shape=n if self.orientation else 1),
-                       cand_t=arr(ti.f64, n), cand_p=arr(ti.i32, n), tot=arr(ti.i64, 2),
-                       energy=arr(ti.f64, 1))
+        self._vec, self._arr = vec, arr
+        self.ck = self._checkpoint()  # at the step's start
+        self.ck_split = None  # at the start of the second half of a split step (made when needed)
         self.leaves = 1 << max(1, (n - 1).bit_length())
         self.tree_t, self.tree_id = arr(ti.f64, 2 * self.leaves, INF), arr(ti.i32, 2 * self.leaves)
         cap_rec = record_capacity if record else 1
@@ -754,7 +749,7 @@ class SteppedEngine(Engine):
 
         self._rid = 0
         self.stats = dict(steps=0, rounds=0, parallel_collisions=0, rebuilds=0, violations=0,
-                          late_collisions=0, repairs=0, deadlocks=0, redone_steps=0,
+                          late_collisions=0, repairs=0, split_repairs=0, deadlocks=0, redone_steps=0,
                           serial_collisions=0, time_stepped=0.0)
         self._largest_overlap = 0.0
         self._candidates_valid = False  # False until predicted, and after a rescale
@@ -833,12 +828,21 @@ class SteppedEngine(Engine):
         self.cap = cap
         self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
 
-    def _copy(self, forward: bool) -> None:
-        st, ck, r = self.state, self.ck, self.rule
-        live = (st.position, st.velocity, st.spin, st.clock, self.last, self.quat, self.cand_t,
-                self.cand_p, self.tot, self.energy)
-        saved = tuple(ck[k] for k in ("pos", "vel", "spin", "clock", "last", "quat", "cand_t",
-                                      "cand_p", "tot", "energy"))
+    def _checkpoint(self) -> dict:
+        n, r, vec, arr = self.state.n, self.rule, self._vec, self._arr
+        return dict(pos=vec(n), vel=vec(n), spin=vec(n if r.rough else 1), clock=arr(ti.f64, n),
+                    path=arr(ti.f64, n), last=arr(ti.f64, n if r.tc else 1),
+                    quat=ti.Vector.ndarray(4, ti.f64, shape=n if self.orientation else 1),
+                    cand_t=arr(ti.f64, n), cand_p=arr(ti.i32, n), tot=arr(ti.i64, 2),
+                    energy=arr(ti.f64, 1))
+
+    def _copy(self, forward: bool, ck: dict | None = None) -> None:
+        """Live state into the checkpoint ``ck`` (the step's by default), or back."""
+        st, ck, r = self.state, ck or self.ck, self.rule
+        live = (st.position, st.velocity, st.spin, st.clock, self.path, self.last, self.quat,
+                self.cand_t, self.cand_p, self.tot, self.energy)
+        saved = tuple(ck[k] for k in ("pos", "vel", "spin", "clock", "path", "last", "quat",
+                                      "cand_t", "cand_p", "tot", "energy"))
         src, dst = (live, saved) if forward else (saved, live)
         copy_state(*src, *dst, r.rough, r.tc, self.orientation)
 
@@ -877,7 +881,7 @@ class SteppedEngine(Engine):
                           self.col_mark, self.lc, self.tot, self.energy, self.par,
                           self.rec_i, self.rec_j, self.rec_t,
                           r.rough, r.friction, r.tc, self.orientation, self.record)
-            repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next, self.touched,
+            repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next,
                       self.cand_t, self.cand_p, st.position, st.velocity, st.clock, self.nbr, self.nn,
                       self.col_mark, self.touch_mark, self.pend_mark, self.lc, self.par, self.cap,
                       self.exact)
@@ -896,6 +900,36 @@ class SteppedEngine(Engine):
         if self.lc.to_numpy()[L_NEXT]:
             raise CollapseError(f"inelastic collapse at t = {self.time:.6g} in a serial repair")
 
+    def _resolve_interval(self, t0: float, t1: float, depth: int, ck: dict) -> None:
+        """Every collision in [t0, t1), from a state synchronised at t0 and saved in ``ck``;
+        leaves everyone at t1. The exact rule's repair: restore, then resolve the two halves
+        the same way (an out-of-order event needs a chain of collisions inside one interval,
+        so halves fail far less often), replaying serially below MAX_SPLITS halvings. A
+        deadlock (ties) is replayed serially at once."""
+        st = self.state
+        self.lc.fill(0)
+        status = self._parallel_rounds(t1)
+        if status == "ok" or not (self.exact or status == "deadlock"):
+            c = self.lc.to_numpy()
+            self.stats["violations"] += int(c[L_VIOL])
+            self.stats["late_collisions"] += int(c[L_LATE])
+        else:
+            self.stats["repairs" if status == "overlap" else "deadlocks"] += 1
+            self._copy(forward=False, ck=ck)
+            if status == "overlap" and depth < MAX_SPLITS:
+                self.stats["split_repairs"] += 1
+                tm = t0 + 0.5 * (t1 - t0)
+                self._resolve_interval(t0, tm, depth + 1, ck)
+                if self.ck_split is None:
+                    self.ck_split = self._checkpoint()
+                self._copy(forward=True, ck=self.ck_split)
+                self._resolve_interval(tm, t1, depth + 1, self.ck_split)
+                return
+            self.lc.fill(0)
+            self._serial(t1)
+        finish_step(t1, st.position, st.velocity, st.clock, self.path, st.spin, self.quat,
+                    self.orientation)
+
     def _step(self, t1: float) -> float:
         """One step from self._now towards t1 (see the module docstring); returns where it
         ended: t1, or earlier when even fresh lists cannot hold the fastest spheres that long."""
@@ -908,24 +942,10 @@ class SteppedEngine(Engine):
             while self._bound(dt, use_path=False) > self.skin:
                 dt *= 0.5
             t1 = self._now + dt
+        zero_path(self.path)
         self._copy(forward=True)
         while True:
-            self.lc.fill(0)
-            zero_path(self.path)
-            status = self._parallel_rounds(t1)
-            c = self.lc.to_numpy()
-            if status != "ok" and (self.exact or status == "deadlock"):
-                # restore and replay serially: the exact repair
-                self.stats["repairs" if status == "overlap" else "deadlocks"] += 1
-                self._copy(forward=False)
-                self.lc.fill(0)
-                zero_path(self.path)
-                self._serial(t1)
-            else:
-                self.stats["violations"] += int(c[L_VIOL])
-                self.stats["late_collisions"] += int(c[L_LATE])
-            finish_step(t1, st.position, st.velocity, st.clock, self.path, st.spin, self.quat,
-                        self.orientation)
+            self._resolve_interval(self._now, t1, 0, self.ck)
             if self._bound(dt, use_path=True) <= self.skin:
                 break
             # a sphere flew further than the lists allow: redo the step with fresh lists
@@ -997,7 +1017,7 @@ class SteppedEngine(Engine):
                 "collisions_per_round": s["parallel_collisions"] / s["rounds"] if s["rounds"] else 0.0,
                 "list_rebuilds": s["rebuilds"], "violations": s["violations"] + s["late_collisions"],
                 "overlaps_seen": s["violations"], "late_collisions": s["late_collisions"],
-                "repairs": s["repairs"], "deadlocks": s["deadlocks"], "redone_steps": s["redone_steps"],
+                "repairs": s["repairs"], "split_repairs": s["split_repairs"], "deadlocks": s["deadlocks"], "redone_steps": s["redone_steps"],
                 "serial_collisions": s["serial_collisions"], "largest_overlap": self._largest_overlap,
                 "skin": self.skin, "neighbour_capacity": self.cap,
                 "step_length": self._dt * self.state.velocity_scale,
