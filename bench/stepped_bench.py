@@ -6,11 +6,9 @@ against edmd, side by side in one run on this machine: an elastic smooth gas aft
 
 import argparse
 import json
-import math
 import platform
 import time
 
-import numpy as np
 
 from granular.collision import RuleFlags
 from granular.run import init_taichi

@@ -12,10 +12,7 @@ import json
 import math
 import platform
 import sys
-import time as wallclock
 from pathlib import Path
-
-import numpy as np
 
 from . import __version__, theory
 from .scene import Scene

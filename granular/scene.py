@@ -187,8 +187,6 @@ def _cross_checks(scene: Scene) -> None:
                          "until_temperature_ratio")
     if scene.engine.kind == "edmd" and scene.engine.precision != "f64":
         raise SceneError("engine.precision = 'f32' is only for engine.kind = 'stepped' (edmd is exact, f64)")
-    if scene.engine.precision == "f32":
-        raise SceneError("engine.precision = 'f32' is not available yet: the stepped engine runs in f64")
     if r.until_temperature_ratio is not None:
         c = scene.collision
         if c.normal_restitution == 1.0 and (c.tangential_restitution in (-1.0, 1.0)) and c.friction is None:

@@ -1,7 +1,6 @@
 """The `granular run` command end to end: outputs, exit codes, bad scenes, interrupted runs."""
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -131,7 +131,6 @@ def test_collapse_stops_with_a_clear_message_and_tc_prevents_it():
 
 
 def test_orientation_turns_exactly_in_free_flight():
-    import taichi as ti
     from granular.collision import RuleFlags
     from granular.engines.edmd import EventDrivenEngine
     from granular.state import State

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import taichi as ti
 
 from granular.render import colour
 from granular.render.camera import make_camera

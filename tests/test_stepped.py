@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
+import taichi as ti
 
 from granular import theory
 from granular.engines import make_engine
 from granular.initial import make_initial_state
-from granular.scene import SceneError
 from granular.state import State
 
 from conftest import make_scene
@@ -252,6 +252,37 @@ def test_mutual_counts_violations_growing_with_step():
     assert found[2.0] > found[0.1]
 
 
-def test_f32_is_an_honest_error():
-    with pytest.raises(SceneError, match="engine.precision = 'f32' is not available yet"):
-        make_scene(overrides=["engine.kind=stepped", "engine.precision=f32"])
+def test_f32_follows_f64_to_its_round_off():
+    """precision = f32: 32-bit positions, velocities and spins. Over the first collisions it
+    must find f64's collisions in the same order (times to 1e-3: chaos has not yet amplified
+    the 1e-7 rounding), conserve momentum and balance energy to f32 round-off, and publish
+    its working copies into the f64 state when advance returns."""
+    n = 300
+    count = 3 * n // 2
+    records = {}
+    for precision in ("f64", "f32"):
+        scene = make_scene(n=n, phi=0.1, e=0.9, beta=0.0, seed=3, R=1.0,
+                           until="until_collisions_per_particle = 3",
+                           overrides=["engine.kind=stepped", f"engine.precision={precision}"])
+        eng = stepped(scene, make_initial_state(scene), record=True)
+        before = eng.observables()
+        eng.advance(until_collisions=count)
+        after = eng.observables()
+        records[precision] = eng.collision_record()
+        e0 = before["kinetic_energy_translational"] + before["kinetic_energy_rotational"]
+        e1 = after["kinetic_energy_translational"] + after["kinetic_energy_rotational"]
+        balance = abs(e0 - e1 - after["energy_lost"]) / e0
+        momentum = np.abs(after["total_momentum"]).max() / math.sqrt(n * before["temperature_translational"])
+        assert balance < (1e-13 if precision == "f64" else 1e-5)
+        assert momentum < (1e-13 if precision == "f64" else 1e-5)
+        assert eng.counters()["largest_overlap"] <= eng.overlap_tol
+        if precision == "f32":
+            assert eng.pos.dtype == ti.f32 and eng.state.position.dtype == ti.f64
+            assert np.array_equal(eng.state.velocity.to_numpy(), eng.vel.to_numpy().astype(np.float64))
+    i, j, t = records["f32"]
+    reference = list(zip(*records["f64"]))
+    reference = [r for r in reference if r[2] <= t[-1]]
+    mine = [(a, b, c) for a, b, c in zip(i, j, t)][:len(reference)]
+    for ref_seq, my_seq in zip(per_particle(reference, n), per_particle(mine, n)):
+        assert [p for p, _ in ref_seq] == [p for p, _ in my_seq]
+        assert np.allclose([x for _, x in ref_seq], [x for _, x in my_seq], rtol=0, atol=1e-3)

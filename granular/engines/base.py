@@ -13,7 +13,7 @@ import numpy as np
 import taichi as ti
 
 from ..collision import RuleFlags
-from ..state import State, vec3
+from ..state import State
 
 
 class CollapseError(RuntimeError):
@@ -21,16 +21,17 @@ class CollapseError(RuntimeError):
 
 
 @ti.kernel
-def _kinetic_sums(velocity: ti.types.ndarray(dtype=vec3, ndim=1),
-                  spin: ti.types.ndarray(dtype=vec3, ndim=1)) -> ti.types.vector(6, ti.f64):
-    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count].
+def _kinetic_sums(velocity: ti.types.ndarray(ndim=1),
+                  spin: ti.types.ndarray(ndim=1)) -> ti.types.vector(6, ti.f64):
+    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count], summed in f64 from
+    vectors of either precision.
 
     Serial, so that the sums (and every output) are the same bit for bit from run to run.
     """
     out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
     ti.loop_config(serialize=True)
     for i in range(velocity.shape[0]):
-        v, w = velocity[i], spin[i]
+        v, w = ti.cast(velocity[i], ti.f64), ti.cast(spin[i], ti.f64)
         x = v.dot(v) + w.dot(w)
         bad = 0.0
         if ti.math.isnan(x) or ti.math.isinf(x):
@@ -80,7 +81,11 @@ class Engine(abc.ABC):
 
     def kinetic_sums(self) -> np.ndarray:
         """[sum v^2, sum w^2, P_x, P_y, P_z, non-finite] in internal units."""
-        return np.asarray(_kinetic_sums(self.state.velocity, self.state.spin))
+        return np.asarray(_kinetic_sums(*self._velocity_and_spin()))
+
+    def _velocity_and_spin(self):
+        """The arrays the engine advances (the state's; stepped in f32 has working copies)."""
+        return self.state.velocity, self.state.spin
 
     def temperatures(self) -> tuple[float, float]:
         """Physical (T, R) = (<v^2>/3, I <w^2>/3) with I = k/4."""

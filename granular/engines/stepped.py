@@ -25,8 +25,14 @@ add up to more than the skin before the step's end; after the step the bound is 
 with the path actually flown (collisions can speed a sphere up), and a step that broke it is
 restored and redone with fresh lists. The automatic skin covers what the two fastest spheres
 close in ``list_steps`` steps (1 by default: one rebuild per step was the fastest choice at
-N = 256 000, phi = 0.1 and 0.3, against 1.5 and 2; bench/stepped_bench.py). Everything is f64
-(``precision = "f32"`` is refused, naming the field).
+N = 256 000, phi = 0.1 and 0.3, against 1.5 and 2; bench/stepped_bench.py).
+
+Precision: f64 by default, working on the state's arrays. ``precision = "f32"`` keeps positions,
+velocities, spins and orientations in 32-bit working copies (published into the f64 state when
+``advance`` returns); clocks, candidate times and the energy account stay f64, and arithmetic
+inside a kernel is promoted to f64 by the f64 parameters (Taichi's default_fp), so what it
+costs in accuracy is the rounding of the stored vectors. Its overlap tolerance grows to that
+rounding (F32_TOL_PER_LENGTH times the box edge).
 
 Candidate pair times are computed canonically (lower index first), both spheres brought to their
 common clock, so that i and j see bit-identical times.
@@ -40,42 +46,47 @@ import taichi as ti
 from .. import theory
 from ..collision import resolve
 from ..motion import contact_time, turn_quaternion
-from ..state import vec3, vec4
+from ..state import vec3
 from . import tournament
 from .base import CollapseError, Engine
 
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
 i64a = ti.types.ndarray(dtype=ti.i64, ndim=1)
 f64a = ti.types.ndarray(dtype=ti.f64, ndim=1)
-vec3a = ti.types.ndarray(dtype=vec3, ndim=1)
-vec4a = ti.types.ndarray(dtype=vec4, ndim=1)
+# vectors of either precision (engine.precision): f64, or f32 for positions, velocities, spins
+# and orientations (see SteppedEngine); stores into them are cast to ``real``
+vec3a = ti.types.ndarray(ndim=1)
+vec4a = ti.types.ndarray(ndim=1)
 
 INF = math.inf
 NONE = -1
 MAX_SPLITS = 4  # an exact step found out of order is halved at most this often, then replayed serially
 SKIN_MARGIN = 1.05  # the auto skin's margin over the two fastest spheres' approach
-OVERLAP_TOL = 1e-9  # |r|^2 - 1 below -OVERLAP_TOL at a common clock: an out-of-order event
+# |r|^2 - 1 below -tol at a common clock betrays an out-of-order event; tol is round-off: 1e-9 in
+# f64, and in f32 (positions rounded to 32 bits) F32_TOL_PER_LENGTH times the box edge + 1
+OVERLAP_TOL = 1e-9
+F32_TOL_PER_LENGTH = 4e-6
 
 # small i32 counters ``lc`` (list lengths and flags, reset per round or per step)
 L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE = range(7)
 # i64 totals ``tot`` (part of the checkpoint)
 T_COLL, T_REC = 0, 1
 # f64 scalars ``par``
-P_L, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE, P_CUT2 = range(9)
+P_L, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE, P_CUT2, P_TOL = range(10)
 
 
 # --------------------------------------------------------------------------- free flight
 @ti.func
 def bring_to(i, t, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spin: vec3a, quat: vec4a,
-             orientation: ti.template()):
+             orientation: ti.template(), real: ti.template()):
     """Advance sphere i's delayed state to internal time t; add the flown length to path[i]."""
     dt = t - clock[i]
     v = vel[i]
-    pos[i] = pos[i] + v * dt
+    pos[i] = ti.cast(pos[i] + v * dt, real)
     clock[i] = t
     path[i] = path[i] + v.norm() * dt
     if ti.static(orientation):
-        quat[i] = turn_quaternion(quat[i], spin[i], dt)
+        quat[i] = ti.cast(turn_quaternion(quat[i], spin[i], dt), real)
 
 
 @ti.func
@@ -83,13 +94,14 @@ def nearest_image(dr, L):
     """dr to its nearest periodic image, for |dr| < 2.5 L (positions stay within a skin of
     [0, L) and the skin is below L / 3); cheaper than L * round(dr / L)."""
     h = 0.5 * L
+    d = ti.cast(dr, ti.f64)  # differences of f32 positions are taken on in f64
     for a in ti.static(range(3)):
         for _ in ti.static(range(2)):
-            if dr[a] > h:
-                dr[a] -= L
-            elif dr[a] < -h:
-                dr[a] += L
-    return dr
+            if d[a] > h:
+                d[a] -= L
+            elif d[a] < -h:
+                d[a] += L
+    return d
 
 
 @ti.func
@@ -103,7 +115,8 @@ def wrap_cell(x, ncell):
 
 # --------------------------------------------------------------------------- neighbours
 @ti.kernel
-def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L: ti.f64, ncell: ti.i32):
+def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L: ti.f64, ncell: ti.i32,
+                 real: ti.template()):
     """Positions into [0, L) (all clocks equal), reference positions for displacements, and the
     cell of every sphere counted (first pass of the counting sort)."""
     for c in count:
@@ -114,8 +127,8 @@ def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L:
         for a in ti.static(range(3)):
             if x[a] >= L:
                 x[a] = 0.0
-        pos[i] = x
-        ref[i] = x
+        pos[i] = ti.cast(x, real)
+        ref[i] = pos[i]
         g = ti.min(ti.cast(ti.floor(x / L * ncell), ti.i32), ncell - 1)
         c = g[0] + ncell * (g[1] + ncell * g[2])
         cell[i] = c
@@ -271,12 +284,13 @@ def top_speeds(vel: vec3a, chunk: f64a, out: f64a):
 
 # --------------------------------------------------------------------------- prediction
 @ti.func
-def pair_time(a, b, pos: vec3a, vel: vec3a, clock: f64a, L):
+def pair_time(a, b, pos: vec3a, vel: vec3a, clock: f64a, L, tol):
     """(time, overlap flag) of the next contact of a and b at or after their common clock.
 
     Computed from the lower index, so both spheres see the same bits. Overlapping and
     approaching: the common clock (collide at once); overlapping and receding: never. The flag
-    is 1 when the pair overlaps beyond round-off at the common clock (an out-of-order event).
+    is 1 when the pair overlaps beyond round-off (|r|^2 - 1 < -tol) at the common clock: an
+    out-of-order event.
     """
     p, q = a, b
     if b < a:
@@ -287,7 +301,7 @@ def pair_time(a, b, pos: vec3a, vel: vec3a, clock: f64a, L):
     dr = (pos[q] + vel[q] * (t - cq)) - (pos[p] + vel[p] * (t - cp))
     dr = nearest_image(dr, L)
     flag = 0
-    if dr.dot(dr) - 1.0 < -OVERLAP_TOL:
+    if dr.dot(dr) - 1.0 < -tol:
         flag = 1
     return contact_time(dr, dv, t), flag
 
@@ -300,14 +314,14 @@ def earlier(t1, p1, t2, p2):
 
 @ti.func
 def predict(i, pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t: f64a, cand_p: i32a,
-            cap, L):
+            cap, L, tol):
     """Earliest candidate of i over its whole list; returns the number of overlaps seen."""
     best_t = INF
     best_p = NONE
     viol = 0
     for m in range(nn[i]):
         j = nbr[i * cap + m]
-        t, f = pair_time(i, j, pos, vel, clock, L)
+        t, f = pair_time(i, j, pos, vel, clock, L, tol)
         viol += f
         if earlier(t, j, best_t, best_p):
             best_t = t
@@ -321,8 +335,9 @@ def predict(i, pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t:
 def predict_all(pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a, nn: i32a, cand_t: f64a,
                 cand_p: i32a, lc: i32a, par: f64a, cap: ti.i32):
     L = par[P_L]
+    tol = par[P_TOL]
     for i in pos:
-        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
         if v > 0:
             ti.atomic_add(lc[L_VIOL], v)
 
@@ -338,6 +353,7 @@ def renew_candidates(pos: vec3a, vel: vec3a, clock: f64a, ref_old: vec3a, nbr: i
     edge counts as new and is computed). So the new candidate is the old one or an earlier
     contact with a new pair; a sphere whose partner left its list is predicted in full."""
     L = par[P_L]
+    tol = par[P_TOL]
     margin2 = old_cut2 * (1.0 - 1e-12)
     for i in pos:
         bt = cand_t[i]
@@ -349,7 +365,7 @@ def renew_candidates(pos: vec3a, vel: vec3a, clock: f64a, ref_old: vec3a, nbr: i
                 found = True
             d = nearest_image(ref_old[j] - ref_old[i], L)
             if d.dot(d) >= margin2:
-                t, f = pair_time(i, j, pos, vel, clock, L)
+                t, f = pair_time(i, j, pos, vel, clock, L, tol)
                 if earlier(t, j, bt, bp):
                     bt = t
                     bp = j
@@ -357,7 +373,7 @@ def renew_candidates(pos: vec3a, vel: vec3a, clock: f64a, ref_old: vec3a, nbr: i
             cand_t[i] = bt
             cand_p[i] = bp
         else:
-            predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+            predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
 
 
 # --------------------------------------------------------------------------- rounds
@@ -407,19 +423,18 @@ def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, n
 
 @ti.func
 def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
-            last: f64a, lc: i32a, tot: i64a, energy: f64a, L, e, beta, mu, k, t_c, epoch, scale,
+            last: f64a, lc: i32a, tot: i64a, energy: f64a, L, overlap_tol, e, beta, mu, k, t_c, epoch, scale,
             rec_i: i32a, rec_j: i32a, rec_t: f64a,
             rough: ti.template(), friction: ti.template(), tc: ti.template(),
-            orientation: ti.template(), record: ti.template()):
+            orientation: ti.template(), record: ti.template(), real: ti.template()):
     """Bring i and j to t and apply the collision rule (granular.collision.resolve), with the TC
     model on physical time as in edmd. A pair overlapping at t beyond round-off is a late
     (out-of-order) collision: counted in lc[L_LATE]."""
-    bring_to(i, t, pos, vel, clock, path, spin, quat, orientation)
-    bring_to(j, t, pos, vel, clock, path, spin, quat, orientation)
-    dr = pos[j] - pos[i]
-    dr = nearest_image(dr, L)
+    bring_to(i, t, pos, vel, clock, path, spin, quat, orientation, real)
+    bring_to(j, t, pos, vel, clock, path, spin, quat, orientation, real)
+    dr = nearest_image(pos[j] - pos[i], L)
     r2 = dr.dot(dr)
-    if r2 - 1.0 < -OVERLAP_TOL:
+    if r2 - 1.0 < -overlap_tol:
         ti.atomic_add(lc[L_LATE], 1)
     nrm = dr / ti.sqrt(r2)
     t_phys = epoch + scale * t
@@ -434,11 +449,11 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
         w1 = spin[i]
         w2 = spin[j]
     dv, dw, de = resolve(nrm, vel[i], vel[j], w1, w2, e, beta, mu, k, elastic, rough, friction)
-    vel[i] = vel[i] + dv
-    vel[j] = vel[j] - dv
+    vel[i] = ti.cast(vel[i] + dv, real)
+    vel[j] = ti.cast(vel[j] - dv, real)
     if ti.static(rough):
-        spin[i] = w1 + dw
-        spin[j] = w2 + dw
+        spin[i] = ti.cast(w1 + dw, real)
+        spin[j] = ti.cast(w2 + dw, real)
     ti.atomic_add(energy[0], de / (scale * scale))
     ti.atomic_add(tot[T_COLL], ti.cast(1, ti.i64))
     if ti.static(record):
@@ -455,17 +470,19 @@ def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p:
                   last: f64a, col_mark: i32a, lc: i32a, tot: i64a, energy: f64a, par: f64a,
                   rec_i: i32a, rec_j: i32a, rec_t: f64a,
                   rough: ti.template(), friction: ti.template(), tc: ti.template(),
-                  orientation: ti.template(), record: ti.template()):
+                  orientation: ti.template(), record: ti.template(), real: ti.template()):
     """Resolve the selected pairs, each at its own candidate time (disjoint, so no races)."""
     L = par[P_L]
+    tol = par[P_TOL]
     e, beta, mu, k, t_c = par[P_E], par[P_BETA], par[P_MU], par[P_K], par[P_TC]
     epoch, scale = par[P_EPOCH], par[P_SCALE]
     for q in range(lc[L_PAIRS]):
         i = pair_i[q]
         j = cand_p[i]
         pair_j[q] = j
-        collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, e, beta,
-                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record)
+        collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, tol, e, beta,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record,
+                real)
         col_mark[i] = rid
         col_mark[j] = rid
 
@@ -489,24 +506,25 @@ def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, p
     sphere claims it first (touch_mark); the update reads only states, which no one writes
     here, so the claims need no second pass."""
     L = par[P_L]
+    tol = par[P_TOL]
     for k in range(1):
         lc[L_NEXT] = 0
     for q in range(2 * lc[L_PAIRS]):
         i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
-        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+        v = predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
         for m in range(nn[i]):
             kk = nbr[i * cap + m]
             if col_mark[kk] != rid and ti.atomic_max(touch_mark[kk], rid) != rid:
                 p = cand_p[kk]
                 if p != NONE and col_mark[p] == rid:
-                    v += predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+                    v += predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
                 else:
                     bt = cand_t[kk]
                     bp = p
                     for mm in range(nn[kk]):
                         j = nbr[kk * cap + mm]
                         if col_mark[j] == rid:
-                            t, f = pair_time(kk, j, pos, vel, clock, L)
+                            t, f = pair_time(kk, j, pos, vel, clock, L, tol)
                             v += f
                             if earlier(t, j, bt, bp):
                                 bt = t
@@ -542,10 +560,11 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
                 path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, lc: i32a, tot: i64a,
                 energy: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, cap: ti.i32,
                 rough: ti.template(), friction: ti.template(), tc: ti.template(),
-                orientation: ti.template(), record: ti.template()):
+                orientation: ti.template(), record: ti.template(), real: ti.template()):
     """The exact repair: the step replayed as serial event-driven MD on the Verlet lists
     (tournament tree over the candidates). lc[L_NEXT] = 1 if events were left (collapse)."""
     L = par[P_L]
+    tol = par[P_TOL]
     e, beta, mu, k, t_c = par[P_E], par[P_BETA], par[P_MU], par[P_K], par[P_TC]
     epoch, scale = par[P_EPOCH], par[P_SCALE]
     n = cand_t.shape[0]
@@ -568,11 +587,12 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
             lc[L_NEXT] = 1
             break
         j = cand_p[i]
-        collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, e, beta,
-                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record)
+        collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, tol, e, beta,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record,
+                real)
         for s in range(2):
             c = i if s == 0 else j
-            predict(c, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+            predict(c, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
             schedule(c, tree_t, tree_id, cand_t, leaves)
         for s in range(2):
             c = i if s == 0 else j
@@ -581,9 +601,9 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
                 if kk != i and kk != j:
                     p = cand_p[kk]
                     if p == i or p == j:
-                        predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L)
+                        predict(kk, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
                     else:
-                        t2, f = pair_time(kk, c, pos, vel, clock, L)
+                        t2, f = pair_time(kk, c, pos, vel, clock, L, tol)
                         if earlier(t2, c, cand_t[kk], p):
                             cand_t[kk] = t2
                             cand_p[kk] = c
@@ -593,10 +613,10 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
 # --------------------------------------------------------------------------- whole-system passes
 @ti.kernel
 def finish_step(t1: ti.f64, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spin: vec3a,
-                quat: vec4a, orientation: ti.template()):
+                quat: vec4a, orientation: ti.template(), real: ti.template()):
     """Everyone to the end of the step."""
     for i in pos:
-        bring_to(i, t1, pos, vel, clock, path, spin, quat, orientation)
+        bring_to(i, t1, pos, vel, clock, path, spin, quat, orientation, real)
 
 
 @ti.kernel
@@ -627,20 +647,28 @@ def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a,
 
 
 @ti.kernel
+def cast_copy(src: vec3a, dst: vec3a, real: ti.template()):
+    """dst <- src rounded to ``real`` (f32 working copies to and from the f64 state)."""
+    for i in src:
+        dst[i] = ti.cast(src[i], real)
+
+
+@ti.kernel
 def zero_path(path: f64a):
     for i in path:
         path[i] = 0.0
 
 
 @ti.kernel
-def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template()):
+def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template(),
+                     real: ti.template()):
     """v <- (v - drift) factor, w <- w factor; clocks restart at 0 (all equal before).
     ``drift`` is the mean velocity, zero but for round-off (see Engine._begin_rescale)."""
     for i in vel:
-        vel[i] = (vel[i] - drift) * factor
+        vel[i] = ti.cast((vel[i] - drift) * factor, real)
         clock[i] = 0.0
         if ti.static(rough):
-            spin[i] = spin[i] * factor
+            spin[i] = ti.cast(spin[i] * factor, real)
 
 
 @ti.kernel
@@ -652,8 +680,7 @@ def min_gap(pos: vec3a, nbr: i32a, nn: i32a, par: f64a, cap: ti.i32, out: f64a):
     for i in pos:
         g = INF
         for m in range(nn[i]):
-            dr = pos[nbr[i * cap + m]] - pos[i]
-            dr = nearest_image(dr, L)
+            dr = nearest_image(pos[nbr[i * cap + m]] - pos[i], L)
             g = ti.min(g, dr.norm() - 1.0)
         ti.atomic_min(out[0], g)
 
@@ -683,10 +710,10 @@ class SteppedEngine(Engine):
                  **kwargs):
         super().__init__(*args, **kwargs)
         get = lambda name, default: getattr(settings, name, default) if settings is not None else default
-        precision = get("precision", "f64")
-        if precision != "f64":
-            raise ValueError("engine.precision = 'f32' is not implemented for engine.kind = 'stepped' "
-                             "yet; use engine.precision = 'f64'")
+        self.precision = get("precision", "f64")
+        if self.precision not in ("f64", "f32"):
+            raise ValueError(f"engine.precision = {self.precision!r}: expected 'f64' or 'f32'")
+        self.real = ti.f32 if self.precision == "f32" else ti.f64
         self.resolution = resolution or get("rule", "exact")
         if self.resolution not in ("exact", "mutual"):
             raise ValueError(f"engine.rule = {self.resolution!r}: expected 'exact' or 'mutual'")
@@ -714,9 +741,21 @@ class SteppedEngine(Engine):
             a.fill(value)
             return a
 
+        def vec_real(size, k=3):
+            return ti.Vector.ndarray(k, self.real, shape=max(1, size))
+
         r = self.rule
         self.orientation = st.orientation is not None
-        self.quat = st.orientation if self.orientation else ti.Vector.ndarray(4, ti.f64, shape=1)
+        self._vec_real = vec_real
+        if self.precision == "f64":  # the engine works on the state itself
+            self.pos, self.vel, self.spin = st.position, st.velocity, st.spin
+            self.quat = st.orientation if self.orientation else vec_real(1, 4)
+        else:  # 32-bit working copies, published into the (f64) state when advance returns
+            self.pos, self.vel = vec_real(n), vec_real(n)
+            self.spin = vec_real(n) if r.rough else st.spin  # a smooth gas never writes spins
+            self.quat = vec_real(n if self.orientation else 1, 4)
+            self._exchange(to_state=False)
+        self.overlap_tol = OVERLAP_TOL if self.precision == "f64" else F32_TOL_PER_LENGTH * (L + 1.0)
         self.last = arr(ti.f64, n if r.tc else 1, -INF)  # physical time of the last collision
         self.cand_t, self.cand_p = arr(ti.f64, n, INF), arr(ti.i32, n, NONE)
         self.path, self.dstart = arr(ti.f64, n), arr(ti.f64, n)
@@ -732,7 +771,7 @@ class SteppedEngine(Engine):
         self.energy = arr(ti.f64, 1)
         self.bound = arr(ti.f64, 2)
         self.gap = arr(ti.f64, 1)
-        self.par = ti.ndarray(ti.f64, shape=9)
+        self.par = ti.ndarray(ti.f64, shape=10)
         self.nn = arr(ti.i32, n)
         self.cap = 0
         self.nbr = None
@@ -764,7 +803,8 @@ class SteppedEngine(Engine):
         st = self.state
         cut = 1.0 + self.skin
         values = [st.box_length, self.normal_restitution, self.tangential_restitution, self.friction,
-                  st.inertia_factor, self.tc, self._epoch, st.velocity_scale, cut * cut]
+                  st.inertia_factor, self.tc, self._epoch, st.velocity_scale, cut * cut,
+                  self.overlap_tol]
         self.par.from_numpy(np.array(values, dtype=np.float64))
 
     def _step_length(self) -> float:
@@ -779,7 +819,7 @@ class SteppedEngine(Engine):
         steps (so that a list lasts that long), kept between 0.1 and what the box allows."""
         if self.fixed_skin is not None:
             return min(self.fixed_skin, self.max_skin)
-        top_speeds(self.state.velocity, self.bound_chunks, self.bound)
+        top_speeds(self.vel, self.bound_chunks, self.bound)
         v1, v2 = self.bound.to_numpy()
         s = SKIN_MARGIN * self.list_steps * (v1 + v2) * (dt if math.isfinite(dt) else 0.0)
         return min(max(s, 0.1), self.max_skin)
@@ -799,8 +839,8 @@ class SteppedEngine(Engine):
             self.count = ti.ndarray(ti.i32, shape=ncell ** 3)
             self.fill = ti.ndarray(ti.i32, shape=ncell ** 3)
             self.start = ti.ndarray(ti.i32, shape=ncell ** 3 + 1)
-        wrap_and_bin(st.position, self.ref, self.cell, self.count, self.fill, L, ncell)
-        scatter_cells(st.position, self.cell, self.count, self.start, self.fill, self.sorted_ids,
+        wrap_and_bin(self.pos, self.ref, self.cell, self.count, self.fill, L, ncell, self.real)
+        scatter_cells(self.pos, self.cell, self.count, self.start, self.fill, self.sorted_ids,
                       self.sorted_pos)
         if self.cap == 0:
             expected = 4.0 / 3.0 * math.pi * (1.0 + self.skin) ** 3 * 6 * self.phi / math.pi
@@ -817,10 +857,10 @@ class SteppedEngine(Engine):
         self.dstart.fill(0.0)
         self.lc.fill(0)
         if self._candidates_valid:
-            renew_candidates(st.position, st.velocity, st.clock, self.ref_old, self.nbr, self.nn,
+            renew_candidates(self.pos, self.vel, st.clock, self.ref_old, self.nbr, self.nn,
                              self.cand_t, self.cand_p, self.par, old_cut2, self.cap)
         else:
-            predict_all(st.position, st.velocity, st.clock, self.nbr, self.nn, self.cand_t,
+            predict_all(self.pos, self.vel, st.clock, self.nbr, self.nn, self.cand_t,
                         self.cand_p, self.lc, self.par, self.cap)
             self._candidates_valid = True
 
@@ -828,18 +868,36 @@ class SteppedEngine(Engine):
         self.cap = cap
         self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
 
+    def _exchange(self, to_state: bool) -> None:
+        """f32 only: the working copies into the f64 state (to_state) or from it."""
+        st, r = self.state, self.rule
+        pairs = [(self.pos, st.position), (self.vel, st.velocity)]
+        if r.rough:
+            pairs.append((self.spin, st.spin))
+        if self.orientation:
+            pairs.append((self.quat, st.orientation))
+        for mine, theirs in pairs:
+            if to_state:
+                cast_copy(mine, theirs, ti.f64)
+            else:
+                cast_copy(theirs, mine, self.real)
+
+    def _velocity_and_spin(self):
+        # the working copies (base.Engine.kinetic_sums); the state's while they are being made
+        return (self.vel, self.spin) if "vel" in self.__dict__ else super()._velocity_and_spin()
+
     def _checkpoint(self) -> dict:
-        n, r, vec, arr = self.state.n, self.rule, self._vec, self._arr
+        n, r, vec, arr = self.state.n, self.rule, self._vec_real, self._arr
         return dict(pos=vec(n), vel=vec(n), spin=vec(n if r.rough else 1), clock=arr(ti.f64, n),
                     path=arr(ti.f64, n), last=arr(ti.f64, n if r.tc else 1),
-                    quat=ti.Vector.ndarray(4, ti.f64, shape=n if self.orientation else 1),
+                    quat=vec(n if self.orientation else 1, 4),
                     cand_t=arr(ti.f64, n), cand_p=arr(ti.i32, n), tot=arr(ti.i64, 2),
                     energy=arr(ti.f64, 1))
 
     def _copy(self, forward: bool, ck: dict | None = None) -> None:
         """Live state into the checkpoint ``ck`` (the step's by default), or back."""
         st, ck, r = self.state, ck or self.ck, self.rule
-        live = (st.position, st.velocity, st.spin, st.clock, self.path, self.last, self.quat,
+        live = (self.pos, self.vel, self.spin, st.clock, self.path, self.last, self.quat,
                 self.cand_t, self.cand_p, self.tot, self.energy)
         saved = tuple(ck[k] for k in ("pos", "vel", "spin", "clock", "path", "last", "quat",
                                       "cand_t", "cand_p", "tot", "energy"))
@@ -847,8 +905,7 @@ class SteppedEngine(Engine):
         copy_state(*src, *dst, r.rough, r.tc, self.orientation)
 
     def _bound(self, dt: float, use_path: bool) -> float:
-        st = self.state
-        displacement_bound(st.position, st.velocity, self.ref, self.dstart, self.path, self.bound_chunks,
+        displacement_bound(self.pos, self.vel, self.ref, self.dstart, self.path, self.bound_chunks,
                            dt if math.isfinite(dt) else 0.0, int(use_path), self.bound)
         b = self.bound.to_numpy()
         return float(b[0] + b[1])
@@ -876,13 +933,13 @@ class SteppedEngine(Engine):
             self.stats["rounds"] += 1
             self._rid += 1
             rid = self._rid
-            resolve_pairs(rid, self.pair_i, self.pair_j, self.cand_t, self.cand_p, st.position,
-                          st.velocity, st.spin, st.clock, self.path, self.quat, self.last,
+            resolve_pairs(rid, self.pair_i, self.pair_j, self.cand_t, self.cand_p, self.pos,
+                          self.vel, self.spin, st.clock, self.path, self.quat, self.last,
                           self.col_mark, self.lc, self.tot, self.energy, self.par,
                           self.rec_i, self.rec_j, self.rec_t,
-                          r.rough, r.friction, r.tc, self.orientation, self.record)
+                          r.rough, r.friction, r.tc, self.orientation, self.record, self.real)
             repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next,
-                      self.cand_t, self.cand_p, st.position, st.velocity, st.clock, self.nbr, self.nn,
+                      self.cand_t, self.cand_p, self.pos, self.vel, st.clock, self.nbr, self.nn,
                       self.col_mark, self.touch_mark, self.pend_mark, self.lc, self.par, self.cap,
                       self.exact)
             pend, pend_next = pend_next, pend
@@ -892,10 +949,10 @@ class SteppedEngine(Engine):
         st, r = self.state, self.rule
         before = int(self.tot.to_numpy()[T_COLL])
         serial_step(t1, 2**31 - 2, self.tree_t, self.tree_id, self.leaves, self.cand_t, self.cand_p,
-                    st.position, st.velocity, st.spin, st.clock, self.path, self.quat, self.last,
+                    self.pos, self.vel, self.spin, st.clock, self.path, self.quat, self.last,
                     self.nbr, self.nn, self.lc, self.tot, self.energy, self.par,
                     self.rec_i, self.rec_j, self.rec_t, self.cap,
-                    r.rough, r.friction, r.tc, self.orientation, self.record)
+                    r.rough, r.friction, r.tc, self.orientation, self.record, self.real)
         self.stats["serial_collisions"] += int(self.tot.to_numpy()[T_COLL]) - before
         if self.lc.to_numpy()[L_NEXT]:
             raise CollapseError(f"inelastic collapse at t = {self.time:.6g} in a serial repair")
@@ -927,8 +984,8 @@ class SteppedEngine(Engine):
                 return
             self.lc.fill(0)
             self._serial(t1)
-        finish_step(t1, st.position, st.velocity, st.clock, self.path, st.spin, self.quat,
-                    self.orientation)
+        finish_step(t1, self.pos, self.vel, st.clock, self.path, self.spin, self.quat,
+                    self.orientation, self.real)
 
     def _step(self, t1: float) -> float:
         """One step from self._now towards t1 (see the module docstring); returns where it
@@ -964,8 +1021,7 @@ class SteppedEngine(Engine):
         return t1
 
     def _check_overlap(self) -> None:
-        st = self.state
-        min_gap(st.position, self.nbr, self.nn, self.par, self.cap, self.gap)
+        min_gap(self.pos, self.nbr, self.nn, self.par, self.cap, self.gap)
         g = float(self.gap.to_numpy()[0])
         self._largest_overlap = max(0.0, -g) if math.isfinite(g) else 0.0
 
@@ -988,12 +1044,14 @@ class SteppedEngine(Engine):
         self._check_overlap()
         if self.needs_rescale():
             self._rescale()
+        if self.precision == "f32":
+            self._exchange(to_state=True)
 
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale), then rebuild the lists and re-predict."""
         st = self.state
         factor, drift = self._begin_rescale()
-        scale_velocities(factor, drift, st.velocity, st.spin, st.clock, self.rule.rough)
+        scale_velocities(factor, drift, self.vel, self.spin, st.clock, self.rule.rough, self.real)
         self._write_par()
         self._dt = self._step_length()
         self._candidates_valid = False  # times restart at 0 with new velocities

@@ -10,7 +10,6 @@ Outputs under ``out_dir``: ``movie.mp4`` (fragmented, written as the run goes), 
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
