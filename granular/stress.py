@@ -1,8 +1,9 @@
 """``granular stress``: numerical stability in the hardest corners (issue 5, point 4).
 
-Each case is a small scene run with the exact engine; every case is checked for the same
-invariants (no NaN or inf, no overlap beyond 1e-9 diameters, total momentum zero to
-round-off, energy lost equal to the sum of the per-collision losses to 1e-9 relative) plus
+Each case is a small scene run with the exact engine (edmd, or stepped in f32 for the case
+``f32_against_f64``); every case is checked for the same invariants (no NaN or inf, no overlap
+beyond 1e-9 diameters, total momentum zero to round-off, energy lost equal to the sum of the
+per-collision losses to 1e-9 relative; in f32 the tolerances of its rounding, F32_LIMITS) plus
 a check of its own. The result is one pass/fail line per case with its figures, written to
 ``OUT/stress.md`` and ``OUT/stress.json`` as well as to the terminal.
 """
@@ -30,10 +31,24 @@ class Case:
     until: str
     check: Callable[[dict], tuple[bool, str]] | None = None
     expect_collapse: bool = False
+    engine: str = ""  # an [engine] section; empty: the default (edmd)
 
-    def scene(self, n: int) -> Scene:
+    def scene(self, n: int, engine: str | None = None) -> Scene:
         v = dict(n=n, phi=0.1, e=0.9, beta=0.0) | self.values
-        return load_scene_text(scene_text(until=self.until, **v), f"stress_{self.name}")
+        text = scene_text(until=self.until, **v) + (self.engine if engine is None else engine)
+        return load_scene_text(text, f"stress_{self.name}")
+
+    @property
+    def precision(self) -> str:
+        return "f32" if 'precision = "f32"' in self.engine else "f64"
+
+
+# invariants' limits in f32: what rounding positions and velocities to 24 bits costs over a few
+# collisions per particle (measured: energy balance and momentum about 1e-7, see the report)
+F32_LIMITS = dict(momentum=1e-5, energy_balance=1e-5)
+F32_ENGINE = '[engine]\nkind = "stepped"\nrule = "exact"\nprecision = "f32"\n'
+F64_TWIN = '[engine]\nkind = "stepped"\nrule = "exact"\nprecision = "f64"\n'
+F32_AGREEMENT = 0.03  # T and R/T of the f32 run against its f64 twin (same start) after 5 collisions per particle
 
 
 def _ratio_check(tolerance: float) -> Callable[[dict], tuple[bool, str]]:
@@ -87,6 +102,9 @@ def cases(quick: bool) -> list[Case]:
              expect_collapse=True),
         Case("collapse_with_tc", dict(e=0.05, beta=-1.0, phi=0.35, extra="tc = 1e-3"),
              "until_collisions_per_particle = 50.0"),
+        # the stepped engine in f32 against itself in f64 from the same start (see _against_f64)
+        Case("f32_against_f64", dict(e=0.9, beta=0.0), "until_collisions_per_particle = 5.0",
+             engine=F32_ENGINE),
     ]
 
 
@@ -108,6 +126,19 @@ class Outcome:
     passed: bool
     text: str
     figures: dict = field(default_factory=dict)
+
+
+def _against_f64(case: Case, n: int, r: dict) -> tuple[bool, str]:
+    """The f32 run's T and R/T against the same scene run in f64 (stepped, same start)."""
+    from .run import build_simulation, summary_of
+
+    twin = build_simulation(case.scene(n, engine=F64_TWIN), out_dir=None)
+    twin.run()
+    t = summary_of(twin)
+    dT = r["temperature_translational"] / t["temperature_translational"] - 1.0
+    dratio = r["ratio"] / t["ratio"] - 1.0
+    ok = abs(dT) < F32_AGREEMENT and abs(dratio) < F32_AGREEMENT
+    return ok, f"against f64 from the same start: T {dT:+.2%}, R/T {dratio:+.2%} (within {F32_AGREEMENT:.0%})"
 
 
 def run_case(case: Case, n: int) -> Outcome:
@@ -141,6 +172,12 @@ def run_case(case: Case, n: int) -> Outcome:
         "energy_balance": abs(r["energy_balance_relative_error"]) < 1e-9,
     }
     own_ok, own_text = case.check(r) if case.check else (True, "")
+    if case.precision == "f32":
+        own_ok, own_text = _against_f64(case, n, r)
+        own_text += f"; f32 overlap tolerance {sim.engine.overlap_tol:.1e} diameters"
+        checks["no_overlap"] = gap > -sim.engine.overlap_tol
+        checks["momentum"] = momentum < F32_LIMITS["momentum"]
+        checks["energy_balance"] = abs(r["energy_balance_relative_error"]) < F32_LIMITS["energy_balance"]
     passed = all(checks.values()) and own_ok
     failed = [k for k, ok in checks.items() if not ok]
     text = (f"{r['collisions']} collisions, smallest gap {gap:+.1e}, |P| / sqrt(N T) {momentum:.1e}, "
@@ -161,8 +198,8 @@ def run_stress(out: Path, quick: bool = False, names: list[str] | None = None, n
     chosen = [c for c in cases(quick) if names is None or c.name in names]
     outcomes = []
     out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# granular stress ({'quick' if quick else 'full'}, N = {n}, engine edmd, f64)", "",
-             "f32 against f64: not run (no f32 engine yet).", ""]
+    lines = [f"# granular stress ({'quick' if quick else 'full'}, N = {n}; engine edmd in f64, but "
+             "`f32_against_f64`: stepped exact in f32 and f64)", ""]
     for case in chosen:
         o = run_case(case, n)
         outcomes.append(o)

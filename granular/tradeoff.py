@@ -113,13 +113,16 @@ class Task:
 
 STEP_FRACTIONS = (0.05, 0.1, 0.25, 0.5, 1.0, 2.0)
 QUICK_STEP_FRACTIONS = (0.1, 0.5, 2.0)
-MISSING = [{"setting": "stepped * f32",
-            "why": "engine.precision = 'f32' is not implemented (the scene check refuses it); not run"}]
+F32_STEP_FRACTIONS = (0.25, 1.0)  # f32 beside f64 at the default step and a long one
+QUICK_F32_STEP_FRACTIONS = (0.5,)
+MISSING: list[dict] = []  # settings the study cannot run (none at present)
 
 
 def settings_for(quick: bool) -> list[Setting]:
     fractions = QUICK_STEP_FRACTIONS if quick else STEP_FRACTIONS
-    return [Setting("edmd")] + [Setting("stepped", rule, f) for rule in ("exact", "mutual") for f in fractions]
+    f32 = QUICK_F32_STEP_FRACTIONS if quick else F32_STEP_FRACTIONS
+    return ([Setting("edmd")] + [Setting("stepped", rule, f) for rule in ("exact", "mutual") for f in fractions]
+            + [Setting("stepped", "exact", f, "f32") for f in f32])
 
 
 # --------------------------------------------------------------------------- one run (in a worker)
@@ -133,7 +136,8 @@ def _warm_up(task: Task) -> None:
 
     init_taichi("cpu")
     small = replace(task, n=300, temperature_ratio=0.5)
-    for setting in (Setting("edmd"), Setting("stepped", "exact", 0.5), Setting("stepped", "mutual", 0.5)):
+    for setting in (Setting("edmd"), Setting("stepped", "exact", 0.5), Setting("stepped", "mutual", 0.5),
+                    Setting("stepped", "exact", 0.5, "f32")):
         scene = small.scene(setting, 1)
         engine = make_engine(setting.engine, make_initial_state(scene), scene)
         engine.advance(until_collisions=150)
@@ -275,6 +279,7 @@ def analyse(task: Task, settings: list[Setting], runs: list[dict]) -> dict | Non
             continue
         collisions = sum(r["collisions"] for r in mine)
         row = dict(setting=st.name, engine=st.engine, rule=st.rule, step_fraction=st.step_fraction,
+                   precision=st.precision,
                    seeds=len(mine), wall_seconds=_spread(r["wall_seconds"] for r in mine),
                    collisions_per_second=_spread(r["collisions"] / r["wall_seconds"] for r in mine),
                    violations=sum(r["violations"] for r in mine), violations_per_collision=
@@ -333,7 +338,7 @@ def recommend(rows: list[dict], floor: dict | None) -> dict:
         why += (f". Not a clear winner: the wall-time ranges over seeds of {', '.join(tied)} overlap its own "
                 f"({best['wall_seconds']['min']:.3g} to {best['wall_seconds']['max']:.3g} s)")
     return dict(setting=best["setting"], rule=best["rule"], step_fraction=best["step_fraction"],
-                speed_against_edmd=speed, tied=tied, why=why)
+                precision=best.get("precision", "f64"), speed_against_edmd=speed, tied=tied, why=why)
 
 
 # --------------------------------------------------------------------------- report
@@ -392,8 +397,10 @@ def write_report(out: Path, study: dict) -> None:
     lines += ["", "Largest overlap: the largest of the engine's `largest_overlap` at the end of each chunk "
               f"({task['chunk']} collisions per particle); the engine measures it only when `advance` returns, "
               "so overlaps made and undone inside a chunk are not seen.", ""]
-    lines += ["", "Missing: " + "; ".join(f"`{m['setting']}`: {m['why']}" for m in study["missing"]) + ".", ""]
-    exact = [r["paired_error"]["mean"] for r in a["rows"] if r["rule"] == "exact" and r["paired_error"]["count"]]
+    if study["missing"]:
+        lines += ["", "Missing: " + "; ".join(f"`{m['setting']}`: {m['why']}" for m in study["missing"]) + ".", ""]
+    exact = [r["paired_error"]["mean"] for r in a["rows"]
+             if r["rule"] == "exact" and r.get("precision", "f64") == "f64" and r["paired_error"]["count"]]
     if exact:
         chaos = float(np.mean(exact))
         worse = [f"{r['setting']} ({r['paired_error']['mean']:.2g})" for r in a["rows"]
