@@ -6,7 +6,7 @@ Sections (``--only`` picks some):
   ``stepped``, against N at one packing fraction and against phi at one N. The gas is
   elastic and rough (``e = 1, beta = 1``: spins on, energy conserved), so it stays
   homogeneous and stationary while it is timed; ``stepped`` uses the scene defaults
-  (``rule = "exact"``, step 0.25 mean free times, automatic skin).
+  (``rule = "exact"``, step 0.15 mean free times, automatic skin).
 * ``features`` -- the cost of each optional feature (spins, Walton friction, TC, snapshots,
   rendering) with it off, compiled in (or present) but idle, and on, against an elastic
   smooth gas. Spin, friction and TC code is switched at compile time (``RuleFlags``); the
@@ -92,7 +92,7 @@ class Plan:
 
 
 FULL = Plan(left_out=(
-    "`stepped` is timed with the scene defaults only (rule exact, step 0.25 mean free times, automatic "
+    "`stepped` is timed with the scene defaults only (rule exact, step 0.15 mean free times, automatic "
     "skin); other rules and step lengths, with their errors, belong to the trade-off benchmark",
     "the observer features (snapshots, rendering) are timed with `edmd` only: an observer's cost does not "
     "depend on the engine"))
@@ -576,7 +576,7 @@ def markdown(data: dict) -> str:
     if "throughput" in data:
         ms = data["throughput"]["measurements"]
         lines += ["## Throughput", "", f"Gas: {data['throughput'].get('gas', '')}. `stepped`: rule exact, "
-                  "step 0.25 mean free times, automatic skin. Particle-steps = steps x N.", ""]
+                  "step 0.15 mean free times, automatic skin. Particle-steps = steps x N.", ""]
         for grid, title in (("n", "against N"), ("phi", "against phi")):
             rows = sorted((m for m in ms if m["settings"]["grid"] == grid),
                           key=lambda m: (m["engine"], m["n"], m["packing_fraction"]))

@@ -78,7 +78,7 @@ class Engine:
         1e4, lo=1.0, lo_open=True, hi=1e100,
         doc="when T has fallen by this factor, velocities and spins are rescaled back")
     rule: str = param("exact", choices=("exact", "mutual"), doc="stepped: parallel resolution rule")
-    step_fraction: float = param(0.25, lo=0.0, hi=10.0, lo_open=True,
+    step_fraction: float = param(0.15, lo=0.0, hi=10.0, lo_open=True,
                                  doc="stepped: step length in Enskog mean free times")
     skin: float | None = param(None, lo=0.0, lo_open=True, doc="stepped: Verlet skin (auto if absent)")
 

@@ -111,9 +111,9 @@ class Task:
         return theory.box_length(self.n, self.packing_fraction)
 
 
-STEP_FRACTIONS = (0.05, 0.1, 0.25, 0.5, 1.0, 2.0)
+STEP_FRACTIONS = (0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.0)
 QUICK_STEP_FRACTIONS = (0.1, 0.5, 2.0)
-F32_STEP_FRACTIONS = (0.25, 1.0)  # f32 beside f64 at the default step and a long one
+F32_STEP_FRACTIONS = (0.15, 1.0)  # f32 beside f64 at the default step and a long one
 QUICK_F32_STEP_FRACTIONS = (0.5,)
 MISSING: list[dict] = []  # settings the study cannot run (none at present)
 

@@ -718,7 +718,7 @@ class SteppedEngine(Engine):
         if self.resolution not in ("exact", "mutual"):
             raise ValueError(f"engine.rule = {self.resolution!r}: expected 'exact' or 'mutual'")
         self.exact = self.resolution == "exact"
-        self.step_fraction = step_fraction or get("step_fraction", 0.25)
+        self.step_fraction = step_fraction or get("step_fraction", 0.15)
         self.fixed_skin = skin if skin is not None else get("skin", None)
         self.list_steps = list_steps
         self.max_rounds = max_rounds

@@ -85,7 +85,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
     lines += ["![edmd and stepped side by side](engines.png)", "",
               f"e = {E}, beta = {BETA}, phi = {PHI}, N = {ref[0]['job']['params']['n']}, "
               f"{ref[0]['job']['params']['run']:g} collisions per particle, the same seeds (so the same "
-              "initial states) for every engine; stepped with its default step (0.25 mean free times). "
+              "initial states) for every engine; stepped with its default step (0.15 mean free times). "
               "Paired deviations: the largest |X / X_edmd - 1| over the run, seed by seed, then the largest "
               f"over seeds. For scale, the seed-to-seed scatter of T within edmd reaches {scatter_T:.2g}.", "",
               "| engine | seeds | T at the end | R/T at the end | max paired dT/T | max paired d(R/T) | "
