@@ -35,7 +35,9 @@ costs in accuracy is the rounding of the stored vectors. Its overlap tolerance g
 rounding (F32_TOL_PER_LENGTH times the box edge).
 
 Candidate pair times are computed canonically (lower index first), both spheres brought to their
-common clock, so that i and j see bit-identical times.
+common clock, so that i and j see bit-identical times when they predict from the same state (a
+time kept from another moment may differ in the last bit: the local-minimum check therefore
+skips the pair's own two spheres).
 """
 
 import math
