@@ -89,6 +89,29 @@ def test_exact_rule_reproduces_edmd_sequence(beta):
     assert c["mean_step_flown"] * c["steps"] == pytest.approx(eng.time)
 
 
+@pytest.mark.parametrize("sort_every", [0, 1])
+def test_spatial_sort_keeps_the_sequence_and_the_state_order(sort_every):
+    """Spheres renumbered in cell order at every rebuild (1) or never (0): the same collisions
+    as edmd, recorded and published under the state's own indices."""
+    n = 300
+    scene, fresh = start(n=n, beta=0.0, seed=12, extra="tc = 1e-6")
+    count = 3 * n // 2
+    reference = edmd_sequence(scene, fresh(), count)
+    eng = stepped(scene, fresh(), record=True, sort_every=sort_every)
+    eng.advance(until_collisions=count)
+    assert_same_sequence(reference, eng.collision_record(), n)
+    c = eng.counters()
+    ident = eng.ident.to_numpy()
+    if sort_every:
+        assert c["spatial_sorts"] == c["list_rebuilds"] > 1
+        assert not np.array_equal(ident, np.arange(n))
+    else:
+        assert c["spatial_sorts"] == 0 and np.array_equal(ident, np.arange(n))
+    assert sorted(ident) == list(range(n))
+    for mine, theirs in ((eng.pos, eng.state.position), (eng.vel, eng.state.velocity), (eng.spin, eng.state.spin)):
+        assert np.array_equal(theirs.to_numpy()[ident], mine.to_numpy())
+
+
 def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
     """Every step declared out of order: the whole run goes through restore, halving and serial
     replay."""
@@ -158,8 +181,7 @@ def test_renewed_candidates_equal_a_full_prediction():
         eng._rebuild(eng._dt)  # all clocks equal here: a rebuild as at a step's start
         assert eng.stats["rebuilds"] > 1
         renewed_t, renewed_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
-        st = eng.state
-        stepped_module.predict_all(st.position, st.velocity, st.clock, eng.nbr, eng.nn, eng.cand_t,
+        stepped_module.predict_all(eng.pos, eng.vel, eng.clock, eng.nbr, eng.nn, eng.cand_t,
                                    eng.cand_p, eng.lc, eng.par, eng.cap)
         full_t, full_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
         assert np.array_equal(renewed_p, full_p)
@@ -278,7 +300,8 @@ def test_f32_follows_f64_to_its_round_off():
         assert eng.counters()["largest_overlap"] <= eng.overlap_tol
         if precision == "f32":
             assert eng.pos.dtype == ti.f32 and eng.state.position.dtype == ti.f64
-            assert np.array_equal(eng.state.velocity.to_numpy(), eng.vel.to_numpy().astype(np.float64))
+            published = eng.state.velocity.to_numpy()[eng.ident.to_numpy()]  # working slot order
+            assert np.array_equal(published, eng.vel.to_numpy().astype(np.float64))
     i, j, t = records["f32"]
     reference = list(zip(*records["f64"]))
     reference = [r for r in reference if r[2] <= t[-1]]

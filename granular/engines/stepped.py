@@ -27,12 +27,17 @@ restored and redone with fresh lists. The automatic skin covers what the two fas
 close in ``list_steps`` steps (1 by default: one rebuild per step was the fastest choice at
 N = 256 000, phi = 0.1 and 0.3, against 1.5 and 2; bench/stepped_bench.py).
 
-Precision: f64 by default, working on the state's arrays. ``precision = "f32"`` keeps positions,
-velocities, spins and orientations in 32-bit working copies (published into the f64 state when
-``advance`` returns); clocks, candidate times and the energy account stay f64, and arithmetic
-inside a kernel is promoted to f64 by the f64 parameters (Taichi's default_fp), so what it
-costs in accuracy is the rounding of the stored vectors. Its overlap tolerance grows to that
-rounding (F32_TOL_PER_LENGTH times the box edge).
+Working copies: the engine advances its own copies of positions, velocities, spins, clocks
+and orientations, published into the state when ``advance`` returns. Every ``sort_every``-th
+list rebuild renumbers them in cell order (spheres near in space near in memory; 1.1x on the
+lattice start, 1.3x from a scrambled order at N = 256 000), ``ident`` mapping a working slot
+to the state's sphere; collisions are recorded under the state's indices.
+
+Precision: f64 by default. ``precision = "f32"`` keeps positions, velocities, spins and
+orientations in 32 bits; clocks, candidate times and the energy account stay f64, and
+arithmetic inside a kernel is promoted to f64 by the f64 parameters (Taichi's default_fp), so
+what it costs in accuracy is the rounding of the stored vectors. Its overlap tolerance grows
+to that rounding (F32_TOL_PER_LENGTH times the box edge).
 
 Candidate pair times are computed canonically (lower index first), both spheres brought to their
 common clock, so that i and j see bit-identical times when they predict from the same state (a
@@ -63,6 +68,7 @@ vec4a = ti.types.ndarray(ndim=1)
 INF = math.inf
 NONE = -1
 MAX_SPLITS = 4  # an exact step found out of order is halved at most this often, then replayed serially
+SORT_EVERY = 16  # list rebuilds between two spatial sorts of the spheres (0: never)
 SKIN_MARGIN = 1.05  # the auto skin's margin over the two fastest spheres' approach
 # |r|^2 - 1 below -tol at a common clock betrays an out-of-order event; tol is round-off: 1e-9 in
 # f64, and in f32 (positions rounded to 32 bits) F32_TOL_PER_LENGTH times the box edge + 1
@@ -426,7 +432,7 @@ def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, n
 @ti.func
 def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
             last: f64a, lc: i32a, tot: i64a, energy: f64a, L, overlap_tol, e, beta, mu, k, t_c, epoch, scale,
-            rec_i: i32a, rec_j: i32a, rec_t: f64a,
+            rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a,
             rough: ti.template(), friction: ti.template(), tc: ti.template(),
             orientation: ti.template(), record: ti.template(), real: ti.template()):
     """Bring i and j to t and apply the collision rule (granular.collision.resolve), with the TC
@@ -461,8 +467,9 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
     if ti.static(record):
         slot = ti.atomic_add(tot[T_REC], ti.cast(1, ti.i64))
         if slot < rec_i.shape[0]:
-            rec_i[slot] = ti.min(i, j)
-            rec_j[slot] = ti.max(i, j)
+            a, b = ident[i], ident[j]  # the state's indices (spheres are sorted in space here)
+            rec_i[slot] = ti.min(a, b)
+            rec_j[slot] = ti.max(a, b)
             rec_t[slot] = t_phys
 
 
@@ -470,7 +477,7 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
 def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p: i32a,
                   pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
                   last: f64a, col_mark: i32a, lc: i32a, tot: i64a, energy: f64a, par: f64a,
-                  rec_i: i32a, rec_j: i32a, rec_t: f64a,
+                  rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a,
                   rough: ti.template(), friction: ti.template(), tc: ti.template(),
                   orientation: ti.template(), record: ti.template(), real: ti.template()):
     """Resolve the selected pairs, each at its own candidate time (disjoint, so no races)."""
@@ -483,7 +490,7 @@ def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p:
         j = cand_p[i]
         pair_j[q] = j
         collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, tol, e, beta,
-                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, ident, rough, friction, tc, orientation, record,
                 real)
         col_mark[i] = rid
         col_mark[j] = rid
@@ -560,7 +567,7 @@ def schedule(i, tree_t: f64a, tree_id: i32a, cand_t: f64a, leaves):
 def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, leaves: ti.i32,
                 cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
                 path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, lc: i32a, tot: i64a,
-                energy: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, cap: ti.i32,
+                energy: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a, cap: ti.i32,
                 rough: ti.template(), friction: ti.template(), tc: ti.template(),
                 orientation: ti.template(), record: ti.template(), real: ti.template()):
     """The exact repair: the step replayed as serial event-driven MD on the Verlet lists
@@ -590,7 +597,7 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
             break
         j = cand_p[i]
         collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, energy, L, tol, e, beta,
-                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, rough, friction, tc, orientation, record,
+                mu, k, t_c, epoch, scale, rec_i, rec_j, rec_t, ident, rough, friction, tc, orientation, record,
                 real)
         for s in range(2):
             c = i if s == 0 else j
@@ -649,10 +656,40 @@ def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a,
 
 
 @ti.kernel
-def cast_copy(src: vec3a, dst: vec3a, real: ti.template()):
-    """dst <- src rounded to ``real`` (f32 working copies to and from the f64 state)."""
-    for i in src:
-        dst[i] = ti.cast(src[i], real)
+def to_state_kernel(work: vec3a, state: vec3a, ident: i32a):
+    """Working array (slot k holds sphere ident[k]) into the state's order, in f64."""
+    for k in work:
+        state[ident[k]] = ti.cast(work[k], ti.f64)
+
+
+@ti.kernel
+def from_state(state: vec3a, work: vec3a, ident: i32a, real: ti.template()):
+    """The state's array into working order, rounded to ``real``."""
+    for k in work:
+        work[k] = ti.cast(state[ident[k]], real)
+
+
+@ti.kernel
+def permute(src: vec3a, dst: vec3a, perm: i32a):
+    """dst[q] = src[perm[q]] (vectors or scalars): the spatial sort of a per-sphere array."""
+    for q in dst:
+        dst[q] = src[perm[q]]
+
+
+@ti.kernel
+def permute_partners(src: i32a, dst: i32a, perm: i32a, slot_of: i32a):
+    """Candidate partners after the sort: dst[q] = the new slot of src[perm[q]]."""
+    for q in perm:
+        slot_of[perm[q]] = q
+    for q in dst:
+        p = src[perm[q]]
+        dst[q] = slot_of[p] if p != NONE else NONE
+
+
+@ti.kernel
+def identity(ids: i32a):
+    for q in ids:
+        ids[q] = q
 
 
 @ti.kernel
@@ -693,7 +730,8 @@ class SteppedEngine(Engine):
 
     ``settings`` is the scene's ``[engine]`` section (rule, step_fraction, skin, precision);
     ``resolution``, ``step_fraction`` and ``skin`` override it (tests, benchmarks);
-    ``list_steps`` is how many steps the automatic skin lets a list last.
+    ``list_steps`` is how many steps the automatic skin lets a list last, ``sort_every`` how
+    many list rebuilds pass between spatial sorts (0: never).
     ``record=True`` keeps every collision (pair, physical time) for tests, see
     :meth:`collision_record`. More than ``max_rounds`` rounds in one step is taken for
     inelastic collapse.
@@ -707,7 +745,7 @@ class SteppedEngine(Engine):
 
     def __init__(self, *args, settings=None, resolution: str | None = None,
                  step_fraction: float | None = None, skin: float | None = None,
-                 list_steps: float = 1.0,
+                 list_steps: float = 1.0, sort_every: int = SORT_EVERY,
                  record: bool = False, record_capacity: int = 1_000_000, max_rounds: int = 100_000,
                  **kwargs):
         super().__init__(*args, **kwargs)
@@ -749,14 +787,19 @@ class SteppedEngine(Engine):
         r = self.rule
         self.orientation = st.orientation is not None
         self._vec_real = vec_real
-        if self.precision == "f64":  # the engine works on the state itself
-            self.pos, self.vel, self.spin = st.position, st.velocity, st.spin
-            self.quat = st.orientation if self.orientation else vec_real(1, 4)
-        else:  # 32-bit working copies, published into the (f64) state when advance returns
-            self.pos, self.vel = vec_real(n), vec_real(n)
-            self.spin = vec_real(n) if r.rough else st.spin  # a smooth gas never writes spins
-            self.quat = vec_real(n if self.orientation else 1, 4)
-            self._exchange(to_state=False)
+        # working copies in the engine's precision, slot k holding the state's sphere ident[k]
+        # (spheres are sorted in space at every sort_every-th list rebuild), published into
+        # the state when advance returns
+        self.sort_every = sort_every
+        self.ident = ti.ndarray(ti.i32, shape=n)
+        identity(self.ident)
+        self.pos, self.vel = vec_real(n), vec_real(n)
+        # a smooth gas never writes spins; they are read in working order only to turn orientations
+        self.own_spin = r.rough or self.orientation
+        self.spin = vec_real(n) if self.own_spin else st.spin
+        self.quat = vec_real(n if self.orientation else 1, 4)
+        self.clock = arr(ti.f64, n)
+        self._exchange(to_state=False)
         self.overlap_tol = OVERLAP_TOL if self.precision == "f64" else F32_TOL_PER_LENGTH * (L + 1.0)
         self.last = arr(ti.f64, n if r.tc else 1, -INF)  # physical time of the last collision
         self.cand_t, self.cand_p = arr(ti.f64, n, INF), arr(ti.i32, n, NONE)
@@ -790,10 +833,11 @@ class SteppedEngine(Engine):
 
         self._rid = 0
         self.stats = dict(steps=0, rounds=0, parallel_collisions=0, rebuilds=0, violations=0,
-                          late_collisions=0, repairs=0, split_repairs=0, deadlocks=0, redone_steps=0,
+                          late_collisions=0, repairs=0, split_repairs=0, deadlocks=0, sorts=0, redone_steps=0,
                           serial_collisions=0, time_stepped=0.0)
         self._largest_overlap = 0.0
         self._candidates_valid = False  # False until predicted, and after a rescale
+        self.clock.fill(0.0)
         st.clock.fill(0.0)
         self._write_par()
         self._dt = self._step_length()
@@ -844,6 +888,8 @@ class SteppedEngine(Engine):
         wrap_and_bin(self.pos, self.ref, self.cell, self.count, self.fill, L, ncell, self.real)
         scatter_cells(self.pos, self.cell, self.count, self.start, self.fill, self.sorted_ids,
                       self.sorted_pos)
+        if self.sort_every and self.stats["rebuilds"] % self.sort_every == 0:
+            self._sort_spheres()
         if self.cap == 0:
             expected = 4.0 / 3.0 * math.pi * (1.0 + self.skin) ** 3 * 6 * self.phi / math.pi
             self._set_cap(int(2 * expected * theory.contact_value(self.phi) + 8))
@@ -859,10 +905,10 @@ class SteppedEngine(Engine):
         self.dstart.fill(0.0)
         self.lc.fill(0)
         if self._candidates_valid:
-            renew_candidates(self.pos, self.vel, st.clock, self.ref_old, self.nbr, self.nn,
+            renew_candidates(self.pos, self.vel, self.clock, self.ref_old, self.nbr, self.nn,
                              self.cand_t, self.cand_p, self.par, old_cut2, self.cap)
         else:
-            predict_all(self.pos, self.vel, st.clock, self.nbr, self.nn, self.cand_t,
+            predict_all(self.pos, self.vel, self.clock, self.nbr, self.nn, self.cand_t,
                         self.cand_p, self.lc, self.par, self.cap)
             self._candidates_valid = True
 
@@ -871,18 +917,47 @@ class SteppedEngine(Engine):
         self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
 
     def _exchange(self, to_state: bool) -> None:
-        """f32 only: the working copies into the f64 state (to_state) or from it."""
-        st, r = self.state, self.rule
-        pairs = [(self.pos, st.position), (self.vel, st.velocity)]
-        if r.rough:
+        """The working copies into the state's order and f64 (to_state), or from the state."""
+        st = self.state
+        pairs = [(self.pos, st.position), (self.vel, st.velocity), (self.clock, st.clock)]
+        if self.own_spin:
             pairs.append((self.spin, st.spin))
         if self.orientation:
             pairs.append((self.quat, st.orientation))
         for mine, theirs in pairs:
             if to_state:
-                cast_copy(mine, theirs, ti.f64)
+                to_state_kernel(mine, theirs, self.ident)
             else:
-                cast_copy(theirs, mine, self.real)
+                from_state(theirs, mine, self.ident, ti.f64 if mine is self.clock else self.real)
+
+    def _sort_spheres(self) -> None:
+        """Renumber the working slots in cell order (sorted_ids, just made by scatter_cells), so
+        that spheres near in space are near in memory: every per-sphere array is permuted, the
+        candidate partners renumbered; the state keeps its order through ``ident``."""
+        r, perm = self.rule, self.sorted_ids
+        names = ["pos", "vel", "clock", "cand_t", "ident", "ref", "ref_old", "cell"]
+        if self.own_spin:
+            names.append("spin")
+        if self.orientation:
+            names.append("quat")
+        if r.tc:
+            names.append("last")
+        spare = self._spare = getattr(self, "_spare", None) or {}
+        for name in names:
+            a = getattr(self, name)
+            b = spare.get(name)
+            if b is None:
+                b = spare[name] = (ti.Vector.ndarray(a.n, a.dtype, shape=a.shape) if hasattr(a, "n")
+                                   else ti.ndarray(a.dtype, shape=a.shape))
+            permute(a, b, perm)
+            setattr(self, name, b)
+            spare[name] = a
+        if "cand_p" not in spare:
+            spare["cand_p"], spare["slot_of"] = ti.ndarray(ti.i32, shape=self.state.n), ti.ndarray(ti.i32, shape=self.state.n)
+        permute_partners(self.cand_p, spare["cand_p"], perm, spare["slot_of"])
+        self.cand_p, spare["cand_p"] = spare["cand_p"], self.cand_p
+        identity(self.sorted_ids)
+        self.stats["sorts"] += 1
 
     def _velocity_and_spin(self):
         # the working copies (base.Engine.kinetic_sums); the state's while they are being made
@@ -898,8 +973,8 @@ class SteppedEngine(Engine):
 
     def _copy(self, forward: bool, ck: dict | None = None) -> None:
         """Live state into the checkpoint ``ck`` (the step's by default), or back."""
-        st, ck, r = self.state, ck or self.ck, self.rule
-        live = (self.pos, self.vel, self.spin, st.clock, self.path, self.last, self.quat,
+        ck, r = ck or self.ck, self.rule
+        live = (self.pos, self.vel, self.spin, self.clock, self.path, self.last, self.quat,
                 self.cand_t, self.cand_p, self.tot, self.energy)
         saved = tuple(ck[k] for k in ("pos", "vel", "spin", "clock", "path", "last", "quat",
                                       "cand_t", "cand_p", "tot", "energy"))
@@ -914,7 +989,7 @@ class SteppedEngine(Engine):
 
     def _parallel_rounds(self, t1: float) -> str:
         """Rounds until no candidate lies before t1: 'ok', 'overlap' or 'deadlock'."""
-        st, r = self.state, self.rule
+        r = self.rule
         self._rid += 1
         start_step(t1, self._rid, self.cand_t, self.cand_p, self.nbr, self.nn, self.pend,
                    self.pend_mark, self.pair_i, self.lc, self.cap, self.exact)
@@ -936,24 +1011,24 @@ class SteppedEngine(Engine):
             self._rid += 1
             rid = self._rid
             resolve_pairs(rid, self.pair_i, self.pair_j, self.cand_t, self.cand_p, self.pos,
-                          self.vel, self.spin, st.clock, self.path, self.quat, self.last,
+                          self.vel, self.spin, self.clock, self.path, self.quat, self.last,
                           self.col_mark, self.lc, self.tot, self.energy, self.par,
-                          self.rec_i, self.rec_j, self.rec_t,
+                          self.rec_i, self.rec_j, self.rec_t, self.ident,
                           r.rough, r.friction, r.tc, self.orientation, self.record, self.real)
             repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next,
-                      self.cand_t, self.cand_p, self.pos, self.vel, st.clock, self.nbr, self.nn,
+                      self.cand_t, self.cand_p, self.pos, self.vel, self.clock, self.nbr, self.nn,
                       self.col_mark, self.touch_mark, self.pend_mark, self.lc, self.par, self.cap,
                       self.exact)
             pend, pend_next = pend_next, pend
             self.pend, self.pend_next = pend, pend_next
 
     def _serial(self, t1: float) -> None:
-        st, r = self.state, self.rule
+        r = self.rule
         before = int(self.tot.to_numpy()[T_COLL])
         serial_step(t1, 2**31 - 2, self.tree_t, self.tree_id, self.leaves, self.cand_t, self.cand_p,
-                    self.pos, self.vel, self.spin, st.clock, self.path, self.quat, self.last,
+                    self.pos, self.vel, self.spin, self.clock, self.path, self.quat, self.last,
                     self.nbr, self.nn, self.lc, self.tot, self.energy, self.par,
-                    self.rec_i, self.rec_j, self.rec_t, self.cap,
+                    self.rec_i, self.rec_j, self.rec_t, self.ident, self.cap,
                     r.rough, r.friction, r.tc, self.orientation, self.record, self.real)
         self.stats["serial_collisions"] += int(self.tot.to_numpy()[T_COLL]) - before
         if self.lc.to_numpy()[L_NEXT]:
@@ -965,7 +1040,6 @@ class SteppedEngine(Engine):
         the same way (an out-of-order event needs a chain of collisions inside one interval,
         so halves fail far less often), replaying serially below MAX_SPLITS halvings. A
         deadlock (ties) is replayed serially at once."""
-        st = self.state
         self.lc.fill(0)
         status = self._parallel_rounds(t1)
         if status == "ok" or not (self.exact or status == "deadlock"):
@@ -986,7 +1060,7 @@ class SteppedEngine(Engine):
                 return
             self.lc.fill(0)
             self._serial(t1)
-        finish_step(t1, self.pos, self.vel, st.clock, self.path, self.spin, self.quat,
+        finish_step(t1, self.pos, self.vel, self.clock, self.path, self.spin, self.quat,
                     self.orientation, self.real)
 
     def _step(self, t1: float) -> float:
@@ -1046,14 +1120,12 @@ class SteppedEngine(Engine):
         self._check_overlap()
         if self.needs_rescale():
             self._rescale()
-        if self.precision == "f32":
-            self._exchange(to_state=True)
+        self._exchange(to_state=True)
 
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale), then rebuild the lists and re-predict."""
-        st = self.state
         factor, drift = self._begin_rescale()
-        scale_velocities(factor, drift, self.vel, self.spin, st.clock, self.rule.rough, self.real)
+        scale_velocities(factor, drift, self.vel, self.spin, self.clock, self.rule.rough, self.real)
         self._write_par()
         self._dt = self._step_length()
         self._candidates_valid = False  # times restart at 0 with new velocities
@@ -1078,7 +1150,7 @@ class SteppedEngine(Engine):
                 "list_rebuilds": s["rebuilds"], "violations": s["violations"] + s["late_collisions"],
                 "overlaps_seen": s["violations"], "late_collisions": s["late_collisions"],
                 "repairs": s["repairs"], "split_repairs": s["split_repairs"], "deadlocks": s["deadlocks"], "redone_steps": s["redone_steps"],
-                "serial_collisions": s["serial_collisions"], "largest_overlap": self._largest_overlap,
+                "serial_collisions": s["serial_collisions"], "spatial_sorts": s["sorts"], "largest_overlap": self._largest_overlap,
                 "skin": self.skin, "neighbour_capacity": self.cap,
                 "step_length": self._dt * self.state.velocity_scale,
                 # steps are cut short at stops and halved when fresh lists cannot hold them
