@@ -112,6 +112,21 @@ def test_spatial_sort_keeps_the_sequence_and_the_state_order(sort_every):
         assert np.array_equal(theirs.to_numpy()[ident], mine.to_numpy())
 
 
+def test_two_runs_are_identical_bit_for_bit():
+    """Enough spheres for both threads: the spatial sort, and so every sum over spheres, must
+    not depend on thread timing (the scatter by cell is serial for that)."""
+    scene, fresh = start(n=10000, beta=0.0, seed=13)
+    results = []
+    for _ in range(2):
+        eng = stepped(scene, fresh())
+        eng.advance(until_collisions=5000)
+        o = eng.observables()
+        results.append((o["temperature_translational"], o["temperature_rotational"],
+                        tuple(o["total_momentum"]), eng.ident.to_numpy().tobytes(),
+                        eng.state.position.to_numpy().tobytes()))
+    assert results[0] == results[1]
+
+
 def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
     """Every step declared out of order: the whole run goes through restore, halving and serial
     replay."""

@@ -146,14 +146,17 @@ def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L:
 @ti.kernel
 def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: i32a,
                   sorted_pos: vec3a):
-    """Prefix sum of the counts (serial: one pass over the cells) and the scatter by cell, with
-    a copy of the positions in cell order (the list build then reads memory in sequence)."""
+    """Prefix sum of the counts and the scatter by cell, with a copy of the positions in cell
+    order (the list build then reads memory in sequence). Both serial: in a cell the spheres
+    keep their order, so the spatial sort, the lists and every sum over spheres are the same
+    from run to run (a parallel scatter ordered each cell by thread timing)."""
     ti.loop_config(serialize=True)
     for c in range(count.shape[0]):
         if c == 0:
             start[0] = 0
         start[c + 1] = start[c] + count[c]
-    for i in cell:
+    ti.loop_config(serialize=True)
+    for i in range(cell.shape[0]):
         c = cell[i]
         slot = start[c] + ti.atomic_add(fill[c], 1)
         sorted_ids[slot] = i
