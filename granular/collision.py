@@ -40,6 +40,13 @@ def walton_beta(vn_abs, vt_norm, e, beta0, mu, k):
 
 
 @ti.func
+def tc_elastic(t_phys, last_i, last_j, t_c):
+    """The TC model (physics.md): the collision is elastic in its normal part if either sphere
+    collided less than t_c ago (physical times)."""
+    return (t_phys - last_i < t_c) or (t_phys - last_j < t_c)
+
+
+@ti.func
 def resolve(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
             rough: ti.template(), friction: ti.template()):
     """Velocity and spin changes of a colliding pair (physics.md, the collision rule).

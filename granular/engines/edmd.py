@@ -28,11 +28,12 @@ import math
 import numpy as np
 import taichi as ti
 
-from ..collision import resolve
+from ..collision import resolve, tc_elastic
 from ..motion import contact_time, turn_quaternion
 from ..state import vec3, vec4
 from . import tournament
 from .base import CollapseError, Engine
+from .cells import wrap
 from .. import theory
 
 vec8 = ti.types.vector(8, ti.f64)
@@ -196,19 +197,6 @@ def crossing(ri, vi, t, g, size):
             best = dt
             direction = d
     return t + ti.max(best, 0.0), direction
-
-
-@ti.func
-def wrap(x, ncell, L):
-    """A neighbour cell coordinate wrapped into [0, ncell), and the image shift it implies."""
-    shift = 0.0
-    if x < 0:
-        x += ncell
-        shift = -L
-    elif x >= ncell:
-        x -= ncell
-        shift = L
-    return x, shift
 
 
 # --------------------------------------------------------------------------- prediction
@@ -462,7 +450,7 @@ def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, 
                     t_phys = epoch + scale * t
                     elastic = False
                     if ti.static(tc):
-                        elastic = (t_phys - last_collision[i] < t_c) or (t_phys - last_collision[j] < t_c)
+                        elastic = tc_elastic(t_phys, last_collision[i], last_collision[j], t_c)
                         last_collision[i] = t_phys
                         last_collision[j] = t_phys
                     dv, dw, de = resolve(nrm, v_of(ki), v_of(kj), w_of(ei), w_of(ej), e, beta, mu, k,

@@ -51,10 +51,11 @@ import numpy as np
 import taichi as ti
 
 from .. import theory
-from ..collision import resolve
+from ..collision import resolve, tc_elastic
 from ..motion import contact_time, turn_quaternion
 from ..state import vec3
 from . import tournament
+from .cells import wrap
 from .base import CollapseError, Engine
 
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
@@ -112,15 +113,6 @@ def nearest_image(dr, L):
     return d
 
 
-@ti.func
-def wrap_cell(x, ncell):
-    if x < 0:
-        x += ncell
-    elif x >= ncell:
-        x -= ncell
-    return x
-
-
 # --------------------------------------------------------------------------- neighbours
 @ti.kernel
 def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L: ti.f64, ncell: ti.i32,
@@ -164,21 +156,6 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
 
 
 @ti.func
-def neighbour_cell(g, d, ncell, L):
-    """Cell coordinate g + d (d in -1, 0, 1) wrapped into the box, and the shift that brings
-    the neighbour cell's positions next to cell g (positions lie in [0, L), ncell >= 3)."""
-    x = g + d
-    shift = 0.0
-    if x < 0:
-        x += ncell
-        shift = -L
-    elif x >= ncell:
-        x -= ncell
-        shift = L
-    return x, shift
-
-
-@ti.func
 def scan_slots(i, q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, cut2, cap):
     """Append to i's list every sphere in slots [lo, hi) within sqrt(cut2) (their positions
     moved by ``shift``, a periodic image); returns the new count (which may exceed cap)."""
@@ -209,9 +186,9 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
         gz = c // (ncell * ncell)
         m = 0
         for dz in range(-1, 2):
-            z, sz = neighbour_cell(gz, dz, ncell, L)
+            z, sz = wrap(gz + dz, ncell, L)
             for dy in range(-1, 2):
-                y, sy = neighbour_cell(gy, dy, ncell, L)
+                y, sy = wrap(gy + dy, ncell, L)
                 row = ncell * (y + ncell * z)
                 if gx >= 1 and gx <= ncell - 2:
                     shift = ti.Vector([0.0, sy, sz], dt=ti.f64)
@@ -219,7 +196,7 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
                                    sorted_pos, sorted_ids, nbr, cut2, cap)
                 else:
                     for dx in range(-1, 2):
-                        x, sx = neighbour_cell(gx, dx, ncell, L)
+                        x, sx = wrap(gx + dx, ncell, L)
                         shift = ti.Vector([sx, sy, sz], dt=ti.f64)
                         m = scan_slots(i, q, ri, shift, start[row + x], start[row + x + 1], m,
                                        sorted_pos, sorted_ids, nbr, cut2, cap)
@@ -240,6 +217,16 @@ def top2(m1, m2, d):
     elif d > m2:
         m2 = d
     return m1, m2
+
+
+@ti.func
+def top2_of_chunks(chunk: f64a, out: f64a):
+    """out[0] >= out[1]: the two largest of the chunks' pairs (called serially)."""
+    m1, m2 = 0.0, 0.0
+    for c in range(2 * BOUND_CHUNKS):
+        m1, m2 = top2(m1, m2, chunk[c])
+    out[0] = m1
+    out[1] = m2
 
 
 @ti.kernel
@@ -266,11 +253,7 @@ def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f
         chunk[2 * c + 1] = m2
     ti.loop_config(serialize=True)
     for k in range(1):
-        m1, m2 = 0.0, 0.0
-        for c in range(2 * BOUND_CHUNKS):
-            m1, m2 = top2(m1, m2, chunk[c])
-        out[0] = m1
-        out[1] = m2
+        top2_of_chunks(chunk, out)
 
 
 @ti.kernel
@@ -286,11 +269,7 @@ def top_speeds(vel: vec3a, chunk: f64a, out: f64a):
         chunk[2 * c + 1] = m2
     ti.loop_config(serialize=True)
     for k in range(1):
-        m1, m2 = 0.0, 0.0
-        for c in range(2 * BOUND_CHUNKS):
-            m1, m2 = top2(m1, m2, chunk[c])
-        out[0] = m1
-        out[1] = m2
+        top2_of_chunks(chunk, out)
 
 
 # --------------------------------------------------------------------------- prediction
@@ -451,7 +430,7 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
     t_phys = epoch + scale * t
     elastic = False
     if ti.static(tc):
-        elastic = (t_phys - last[i] < t_c) or (t_phys - last[j] < t_c)
+        elastic = tc_elastic(t_phys, last[i], last[j], t_c)
         last[i] = t_phys
         last[j] = t_phys
     w1 = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
