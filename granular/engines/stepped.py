@@ -773,6 +773,7 @@ class SteppedEngine(Engine):
         # (spheres are sorted in space at every sort_every-th list rebuild), published into
         # the state when advance returns
         self.sort_every = sort_every
+        self._spare = {}  # the other buffer of every array the sort permutes (made at the first sort)
         self.ident = ti.ndarray(ti.i32, shape=n)
         identity(self.ident)
         self.pos, self.vel = vec_real(n), vec_real(n)
@@ -914,30 +915,26 @@ class SteppedEngine(Engine):
 
     def _sort_spheres(self) -> None:
         """Renumber the working slots in cell order (sorted_ids, just made by scatter_cells), so
-        that spheres near in space are near in memory: every per-sphere array is permuted, the
-        candidate partners renumbered; the state keeps its order through ``ident``."""
+        that spheres near in space are near in memory: every per-sphere array is permuted into
+        a spare of its own shape (then the two swap), the candidate partners renumbered; the
+        state keeps its order through ``ident``."""
         r, perm = self.rule, self.sorted_ids
         names = ["pos", "vel", "clock", "cand_t", "ident", "ref", "ref_old", "cell"]
-        if self.own_spin:
-            names.append("spin")
-        if self.orientation:
-            names.append("quat")
-        if r.tc:
-            names.append("last")
-        spare = self._spare = getattr(self, "_spare", None) or {}
+        names += ["spin"] * self.own_spin + ["quat"] * self.orientation + ["last"] * r.tc
         for name in names:
             a = getattr(self, name)
-            b = spare.get(name)
-            if b is None:
-                b = spare[name] = (ti.Vector.ndarray(a.n, a.dtype, shape=a.shape) if hasattr(a, "n")
-                                   else ti.ndarray(a.dtype, shape=a.shape))
+            if name not in self._spare:
+                self._spare[name] = (ti.Vector.ndarray(a.n, a.dtype, shape=a.shape) if hasattr(a, "n")
+                                     else ti.ndarray(a.dtype, shape=a.shape))
+            b = self._spare[name]
             permute(a, b, perm)
             setattr(self, name, b)
-            spare[name] = a
-        if "cand_p" not in spare:
-            spare["cand_p"], spare["slot_of"] = ti.ndarray(ti.i32, shape=self.state.n), ti.ndarray(ti.i32, shape=self.state.n)
-        permute_partners(self.cand_p, spare["cand_p"], perm, spare["slot_of"])
-        self.cand_p, spare["cand_p"] = spare["cand_p"], self.cand_p
+            self._spare[name] = a
+        if "cand_p" not in self._spare:
+            self._spare["cand_p"] = ti.ndarray(ti.i32, shape=self.state.n)
+            self._spare["slot_of"] = ti.ndarray(ti.i32, shape=self.state.n)
+        permute_partners(self.cand_p, self._spare["cand_p"], perm, self._spare["slot_of"])
+        self.cand_p, self._spare["cand_p"] = self._spare["cand_p"], self.cand_p
         identity(self.sorted_ids)
         self.stats["sorts"] += 1
 
