@@ -638,7 +638,7 @@ def copy_state(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_clock: f64a,
 
 
 @ti.kernel
-def to_state_kernel(work: vec3a, state: vec3a, ident: i32a):
+def into_state(work: vec3a, state: vec3a, ident: i32a):
     """Working array (slot k holds sphere ident[k]) into the state's order, in f64."""
     for k in work:
         state[ident[k]] = ti.cast(work[k], ti.f64)
@@ -909,7 +909,7 @@ class SteppedEngine(Engine):
             pairs.append((self.quat, st.orientation))
         for mine, theirs in pairs:
             if to_state:
-                to_state_kernel(mine, theirs, self.ident)
+                into_state(mine, theirs, self.ident)
             else:
                 from_state(theirs, mine, self.ident, ti.f64 if mine is self.clock else self.real)
 
