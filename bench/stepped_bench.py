@@ -5,6 +5,7 @@ against edmd, side by side in one run on this machine: an elastic smooth gas aft
 """
 
 import argparse
+import itertools
 import json
 import platform
 import time
@@ -58,6 +59,9 @@ def main():
     ap.add_argument("--cpp", type=float, default=2.0, help="collisions per particle timed")
     ap.add_argument("--fractions", type=float, nargs="+", default=[0.25, 1.0])
     ap.add_argument("--skin", type=float, default=None)
+    ap.add_argument("--list-steps", type=float, nargs="+", default=[None],
+                    help="steps the fastest sphere stays in a new neighbourhood (engine default if not given)")
+    ap.add_argument("--rules", nargs="+", default=["exact", "mutual"])
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -79,20 +83,23 @@ def main():
             base, _, _ = measure(lambda: EventDrivenEngine(state=fresh(), **common), n, args.cpp)
             print(f"N={n} phi={phi}: edmd {base / 1e6:.3f} M coll/s")
             rows.append(dict(n=n, phi=phi, engine="edmd", rate=base))
-            for resolution in ("exact", "mutual"):
-                for fraction in args.fractions:
-                    rate, wall, c = measure(lambda: SteppedEngine(
-                        state=fresh(), resolution=resolution, step_fraction=fraction, skin=args.skin,
-                        **common), n, args.cpp)
-                    coll = c["collisions"]
-                    print(f"  stepped {resolution:6s} step {fraction:4g} mft: {rate / 1e6:.3f} M coll/s "
-                          f"(x{rate / base:.2f} edmd); per step: {c['rounds'] / max(c['steps'], 1):.1f} rounds, "
-                          f"{c['collisions_per_round']:.0f} coll/round; rebuilds/step "
-                          f"{c['list_rebuilds'] / max(c['steps'], 1):.2f}, skin {c['skin']:.2f}, "
-                          f"cap {c['neighbour_capacity']}; violations {c['violations']} "
-                          f"({c['violations'] / max(coll, 1):.2e}/coll), repairs {c['repairs']}")
-                    rows.append(dict(n=n, phi=phi, engine="stepped", rule=resolution, step_fraction=fraction,
-                                     rate=rate, ratio=rate / base, counters=c))
+            for resolution, fraction, list_steps in itertools.product(args.rules, args.fractions,
+                                                                       args.list_steps):
+                options = {} if list_steps is None else dict(list_steps=list_steps)
+                rate, wall, c = measure(lambda: SteppedEngine(
+                    state=fresh(), resolution=resolution, step_fraction=fraction, skin=args.skin,
+                    **options, **common), n, args.cpp)
+                coll = c["collisions"]
+                ls = "" if list_steps is None else f" list_steps {list_steps:g}"
+                print(f"  stepped {resolution:6s} step {fraction:4g} mft{ls}: {rate / 1e6:.3f} M coll/s "
+                      f"(x{rate / base:.2f} edmd); per step: {c['rounds'] / max(c['steps'], 1):.1f} rounds, "
+                      f"{c['collisions_per_round']:.0f} coll/round; rebuilds/step "
+                      f"{c['list_rebuilds'] / max(c['steps'], 1):.2f}, skin {c['skin']:.2f}, "
+                      f"cap {c['neighbour_capacity']}; violations {c['violations']} "
+                      f"({c['violations'] / max(coll, 1):.2e}/coll), repairs {c['repairs']}")
+                rows.append(dict(n=n, phi=phi, engine="stepped", rule=resolution, step_fraction=fraction,
+                                 list_steps=list_steps,
+                                 rate=rate, ratio=rate / base, counters=c))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1, default=float)
