@@ -2,6 +2,7 @@
 against edmd, side by side in one run on this machine: an elastic smooth gas after melting.
 
     python bench/stepped_bench.py --n 32000 --phi 0.1 0.3 --cpp 2
+    python bench/stepped_bench.py --n 256000 --phi 0.1 --cpp 1 --rules exact --list-steps 1 1.5 2
 """
 
 import argparse
@@ -60,7 +61,7 @@ def main():
     ap.add_argument("--fractions", type=float, nargs="+", default=[0.25, 1.0])
     ap.add_argument("--skin", type=float, default=None)
     ap.add_argument("--list-steps", type=float, nargs="+", default=[None],
-                    help="steps the fastest sphere stays in a new neighbourhood (engine default if not given)")
+                    help="steps the automatic skin lets a list last (the engine's default if not given)")
     ap.add_argument("--rules", nargs="+", default=["exact", "mutual"])
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--json", default=None)
