@@ -156,25 +156,30 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
 
 
 @ti.func
-def scan_slots(i, q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, cut2, cap):
-    """Append to i's list every sphere in slots [lo, hi) within sqrt(cut2) (their positions
-    moved by ``shift``, a periodic image); returns the new count (which may exceed cap)."""
+def scan_slots(q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, buf: ti.template(), cut2):
+    """Append to the local list ``buf`` every sphere in slots [lo, hi) within sqrt(cut2) (their
+    positions moved by ``shift``, a periodic image); returns the new count (which may exceed
+    the buffer: the last entry is then overwritten, and the caller sees the overflow)."""
     d0 = shift - ri
+    top = ti.static(buf.n - 1)
     for s in range(lo, hi):
         # branch-free: the slot is written every time, kept only if accepted
         dr = sorted_pos[s] + d0
-        if m < cap:
-            nbr[i * cap + m] = sorted_ids[s]
+        buf[ti.min(m, top)] = sorted_ids[s]
         m += ti.select((dr.dot(dr) < cut2) & (s != q), 1, 0)
     return m
 
 
 @ti.kernel
 def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
-                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32):
+                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32, buf_size: ti.template()):
     """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3),
     the periodic image taken per neighbour cell (no rounding per pair). The three cells of a
-    row are one run of slots unless the row wraps around the box."""
+    row are one run of slots unless the row wraps around the box. A list is gathered in a local
+    buffer (``buf_size`` >= cap entries) and copied out at the end: with every candidate stored
+    straight into the ``nbr`` ndarray, the build took 1.25x as long (N = 256 000, phi = 0.1;
+    seemingly each store through an ndarray makes the loads after it fetch their arrays anew).
+    """
     L = par[P_L]
     cut2 = par[P_CUT2]
     for q in range(sorted_pos.shape[0]):
@@ -185,6 +190,7 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
         gy = (c // ncell) % ncell
         gz = c // (ncell * ncell)
         m = 0
+        buf = ti.Vector.zero(ti.i32, buf_size)
         for dz in range(-1, 2):
             z, sz = wrap(gz + dz, ncell, L)
             for dy in range(-1, 2):
@@ -192,15 +198,18 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
                 row = ncell * (y + ncell * z)
                 if gx >= 1 and gx <= ncell - 2:
                     shift = ti.Vector([0.0, sy, sz], dt=ti.f64)
-                    m = scan_slots(i, q, ri, shift, start[row + gx - 1], start[row + gx + 2], m,
-                                   sorted_pos, sorted_ids, nbr, cut2, cap)
+                    m = scan_slots(q, ri, shift, start[row + gx - 1], start[row + gx + 2], m,
+                                   sorted_pos, sorted_ids, buf, cut2)
                 else:
                     for dx in range(-1, 2):
                         x, sx = wrap(gx + dx, ncell, L)
                         shift = ti.Vector([sx, sy, sz], dt=ti.f64)
-                        m = scan_slots(i, q, ri, shift, start[row + x], start[row + x + 1], m,
-                                       sorted_pos, sorted_ids, nbr, cut2, cap)
-        nn[i] = ti.min(m, cap)
+                        m = scan_slots(q, ri, shift, start[row + x], start[row + x + 1], m,
+                                       sorted_pos, sorted_ids, buf, cut2)
+        kept = ti.min(m, cap)
+        for a in range(kept):
+            nbr[i * cap + a] = buf[a]
+        nn[i] = kept
         if m > cap:
             ti.atomic_max(lc[L_OVERFLOW], m)
 
@@ -879,7 +888,7 @@ class SteppedEngine(Engine):
         while True:
             self.lc.fill(0)
             build_lists(self.sorted_pos, self.cell, self.start, self.sorted_ids, self.nbr, self.nn,
-                        self.lc, self.par, ncell, self.cap)
+                        self.lc, self.par, ncell, self.cap, self._buf_size)
             need = int(self.lc.to_numpy()[L_OVERFLOW])
             if need <= self.cap:
                 break
@@ -897,6 +906,8 @@ class SteppedEngine(Engine):
 
     def _set_cap(self, cap: int) -> None:
         self.cap = cap
+        # the build's local list: a power of two (few kernel variants), at least the capacity
+        self._buf_size = max(16, 1 << (cap - 1).bit_length())
         self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
 
     def _exchange(self, to_state: bool) -> None:
