@@ -703,16 +703,20 @@ def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock
 
 @ti.kernel
 def min_gap(pos: vec3a, nbr: i32a, nn: i32a, par: f64a, cap: ti.i32, out: f64a):
-    """out[0] = min over listed pairs of (distance - 1), all clocks equal."""
+    """out[0] = min over listed pairs of (distance - 1), all clocks equal: each pair once (from
+    its lower index), the square root taken of the smallest squared distance only."""
     L = par[P_L]
     for k in range(1):
         out[0] = INF
     for i in pos:
-        g = INF
+        d2 = INF
         for m in range(nn[i]):
-            dr = nearest_image(pos[nbr[i * cap + m]] - pos[i], L)
-            g = ti.min(g, dr.norm() - 1.0)
-        ti.atomic_min(out[0], g)
+            j = nbr[i * cap + m]
+            if j > i:
+                dr = nearest_image(pos[j] - pos[i], L)
+                d2 = ti.min(d2, dr.dot(dr))
+        if d2 < INF:
+            ti.atomic_min(out[0], ti.sqrt(d2) - 1.0)
 
 
 # --------------------------------------------------------------------------- the engine
