@@ -139,9 +139,10 @@ def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L:
 def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, sorted_ids: i32a,
                   sorted_pos: vec3a):
     """Prefix sum of the counts and the scatter by cell, with a copy of the positions in cell
-    order (the list build then reads memory in sequence). Both serial: in a cell the spheres
-    keep their order, so the spatial sort, the lists and every sum over spheres are the same
-    from run to run (a parallel scatter ordered each cell by thread timing)."""
+    order (the list build then reads memory in sequence). The sum and the slots are serial: in
+    a cell the spheres keep their order, so the spatial sort, the lists and every sum over
+    spheres are the same from run to run (a parallel scatter ordered each cell by thread
+    timing); the copy is parallel."""
     ti.loop_config(serialize=True)
     for c in range(count.shape[0]):
         if c == 0:
@@ -150,9 +151,11 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
     ti.loop_config(serialize=True)
     for i in range(cell.shape[0]):
         c = cell[i]
-        slot = start[c] + ti.atomic_add(fill[c], 1)
+        slot = start[c] + fill[c]
+        fill[c] += 1
         sorted_ids[slot] = i
-        sorted_pos[slot] = pos[i]
+    for slot in range(cell.shape[0]):
+        sorted_pos[slot] = pos[sorted_ids[slot]]
 
 
 @ti.func
