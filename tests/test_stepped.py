@@ -183,6 +183,40 @@ def test_split_repair_keeps_the_halves_resolved_in_parallel(monkeypatch):
     assert_same_sequence(reference, eng.collision_record(), n)
 
 
+def listed_pairs(eng):
+    """The set of (i, j), i < j, in the engine's Verlet lists (each must be in both lists)."""
+    nbr, nn = eng.nbr.to_numpy().reshape(eng.state.n, eng.cap), eng.nn.to_numpy()
+    one_way = {(i, int(j)) for i in range(eng.state.n) for j in nbr[i, :nn[i]]}
+    assert one_way == {(j, i) for i, j in one_way}
+    return {(i, j) for i, j in one_way if i < j}
+
+
+def pairs_within(positions, L, cut):
+    """Every pair closer than ``cut`` (nearest periodic image), by brute force."""
+    d = positions[None, :, :] - positions[:, None, :]
+    d -= L * np.round(d / L)
+    close = np.triu((d ** 2).sum(axis=2) < cut ** 2, k=1)
+    return {(int(i), int(j)) for i, j in zip(*np.nonzero(close))}
+
+
+def test_lists_hold_every_pair_within_the_cut_off_also_after_an_overflow():
+    """The lists against brute force at a rebuild (a wide skin: lists of 20 to 40, longer
+    than the build's smallest local buffer); then from a capacity of 2, which the build must
+    find too small and raise until every list fits (the same pairs again)."""
+    scene, fresh = start(n=400, phi=0.3, beta=0.0, seed=3)
+    eng = stepped(scene, fresh(), skin=1.2)
+    eng.advance(until_collisions=300)
+    eng._rebuild(eng._dt)
+    L, cut = eng.state.box_length, 1.0 + eng.skin
+    expected = pairs_within(eng.ref.to_numpy(), L, cut)
+    assert int(eng.nn.to_numpy().max()) > 16
+    assert listed_pairs(eng) == expected
+    eng._set_cap(2)
+    eng._rebuild(eng._dt)
+    assert eng.cap > int(eng.nn.to_numpy().max()) - 1 >= 2
+    assert listed_pairs(eng) == pairs_within(eng.ref.to_numpy(), L, 1.0 + eng.skin)
+
+
 def test_renewed_candidates_equal_a_full_prediction():
     """After each rebuild the candidates come from the new pairs only (renew_candidates); they
     must be what predicting every sphere over its whole new list gives."""
