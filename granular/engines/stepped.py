@@ -14,6 +14,11 @@ conflict-free pairs is resolved in parallel, until no candidate lies before the 
 * ``mutual``: pair (i, j) is resolved when each is the other's earliest candidate. Faster per
   round, approximate: every overlap found is counted (``violations``) and resolved at once.
 
+A round is one kernel launch (play_round), and the kernels that end a phase return what the
+host needs (a status, a bound, a count) instead of the host reading arrays back: below
+N = 1e5 a launch (about 35 us and 12 us per array argument here) and a read-back (150 us)
+cost more than a round's work.
+
 Re-prediction after a round touches only the collided spheres and their neighbours: a sphere's
 candidate can only be invalidated by its partner colliding, and only a collided sphere can offer
 an earlier one. Candidates stay valid across steps (they are absolute times) and across list
@@ -77,7 +82,10 @@ OVERLAP_TOL = 1e-9
 F32_TOL_PER_LENGTH = 4e-6
 
 # small i32 counters ``lc`` (list lengths and flags, reset per round or per step)
-L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE = range(7)
+L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE, L_RESOLVED = range(8)
+# what a round leaves to do (the value start_step and play_round return)
+GO, DONE, DEADLOCK, OVERLAP = range(4)
+STATUS = {DONE: "ok", DEADLOCK: "deadlock", OVERLAP: "overlap"}
 # i64 totals ``tot`` (part of the checkpoint)
 T_COLL, T_REC = 0, 1
 # f64 scalars ``par``
@@ -175,13 +183,14 @@ def scan_slots(q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, buf
 
 @ti.kernel
 def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
-                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32, buf_size: ti.template()):
+                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32, buf_size: ti.template()) -> ti.i32:
     """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3),
     the periodic image taken per neighbour cell (no rounding per pair). The three cells of a
     row are one run of slots unless the row wraps around the box. A list is gathered in a local
     buffer (``buf_size`` >= cap entries) and copied out at the end: with every candidate stored
     straight into the ``nbr`` ndarray, the build took 1.25x as long (N = 256 000, phi = 0.1;
     seemingly each store through an ndarray makes the loads after it fetch their arrays anew).
+    Returns the longest list found if one overflowed the capacity, else 0.
     """
     L = par[P_L]
     cut2 = par[P_CUT2]
@@ -215,6 +224,7 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
         nn[i] = kept
         if m > cap:
             ti.atomic_max(lc[L_OVERFLOW], m)
+    return lc[L_OVERFLOW]
 
 
 BOUND_CHUNKS = 64  # displacement_bound reduces per chunk first: no contended atomics
@@ -232,20 +242,19 @@ def top2(m1, m2, d):
 
 
 @ti.func
-def top2_of_chunks(chunk: f64a, out: f64a):
-    """out[0] >= out[1]: the two largest of the chunks' pairs (called serially)."""
+def sum_of_top2(chunk: f64a):
+    """chunk[2 BOUND_CHUNKS] = the sum of the two largest of the chunks' pairs (called serially)."""
     m1, m2 = 0.0, 0.0
     for c in range(2 * BOUND_CHUNKS):
         m1, m2 = top2(m1, m2, chunk[c])
-    out[0] = m1
-    out[1] = m2
+    chunk[2 * BOUND_CHUNKS] = m1 + m2
 
 
 @ti.kernel
 def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f64a, chunk: f64a,
-                       dt: ti.f64, use_path: ti.i32, out: f64a):
-    """out[0] >= out[1]: the two largest bounds on a sphere's displacement since the last build
-    over the step: |r_i - ref_i| at the step's start plus |v_i| dt (before the step, use_path = 0,
+                       dt: ti.f64, use_path: ti.i32) -> ti.f64:
+    """The sum of the two largest bounds on a sphere's displacement since the last build over
+    the step: |r_i - ref_i| at the step's start plus |v_i| dt (before the step, use_path = 0,
     which also stores the start displacement) or plus the path actually flown (after it).
     Reduced per chunk, then serially over the chunks (float atomics on one word serialise)."""
     n = pos.shape[0]
@@ -265,12 +274,13 @@ def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f
         chunk[2 * c + 1] = m2
     ti.loop_config(serialize=True)
     for k in range(1):
-        top2_of_chunks(chunk, out)
+        sum_of_top2(chunk)
+    return chunk[2 * BOUND_CHUNKS]
 
 
 @ti.kernel
-def top_speeds(vel: vec3a, chunk: f64a, out: f64a):
-    """out[0] >= out[1]: the two largest speeds (reduced per chunk, as displacement_bound)."""
+def top_speeds(vel: vec3a, chunk: f64a) -> ti.f64:
+    """The sum of the two largest speeds (reduced per chunk, as displacement_bound)."""
     n = vel.shape[0]
     per = (n + BOUND_CHUNKS - 1) // BOUND_CHUNKS
     for c in range(BOUND_CHUNKS):
@@ -281,7 +291,8 @@ def top_speeds(vel: vec3a, chunk: f64a, out: f64a):
         chunk[2 * c + 1] = m2
     ti.loop_config(serialize=True)
     for k in range(1):
-        top2_of_chunks(chunk, out)
+        sum_of_top2(chunk)
+    return chunk[2 * BOUND_CHUNKS]
 
 
 # --------------------------------------------------------------------------- prediction
@@ -405,10 +416,25 @@ def select(i, t1, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, cap, exact: t
     return ok
 
 
+@ti.func
+def round_status(lc: i32a, exact: ti.template()):
+    """GO (pairs to resolve), DONE (no sphere pending), DEADLOCK (pending spheres but no pair
+    selectable: ties) or, in the exact rule, OVERLAP (an out-of-order event was seen)."""
+    status = GO
+    if lc[L_PAIRS] == 0:
+        status = DONE if lc[L_PEND] == 0 else DEADLOCK
+    if ti.static(exact):
+        if lc[L_VIOL] > 0 or lc[L_LATE] > 0:
+            status = OVERLAP
+    return status
+
+
 @ti.kernel
 def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a,
-               pend: i32a, pend_mark: i32a, pair_i: i32a, lc: i32a, cap: ti.i32, exact: ti.template()):
-    """The pending spheres (candidate before t1) and the first round's pairs."""
+               pend: i32a, pend_mark: i32a, pair_i: i32a, lc: i32a, cap: ti.i32,
+               exact: ti.template()) -> ti.i32:
+    """The pending spheres (candidate before t1) and the first round's pairs; returns the
+    status (round_status)."""
     for k in range(1):
         lc[L_PEND] = 0
         lc[L_PAIRS] = 0
@@ -421,6 +447,7 @@ def start_step(t1: ti.f64, rid: ti.i32, cand_t: f64a, cand_p: i32a, nbr: i32a, n
         i = pend[q]
         if select(i, t1, cand_t, cand_p, nbr, nn, cap, exact):
             pair_i[ti.atomic_add(lc[L_PAIRS], 1)] = i
+    return round_status(lc, exact)
 
 
 @ti.func
@@ -467,14 +494,16 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
             rec_t[slot] = t_phys
 
 
-@ti.kernel
-def resolve_pairs(rid: ti.i32, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p: i32a,
+@ti.func
+def resolve_pairs(rid, pair_i: i32a, pair_j: i32a, cand_t: f64a, cand_p: i32a,
                   pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
                   last: f64a, col_mark: i32a, lc: i32a, tot: i64a, energy: f64a, par: f64a,
                   rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a,
                   rough: ti.template(), friction: ti.template(), tc: ti.template(),
                   orientation: ti.template(), record: ti.template(), real: ti.template()):
     """Resolve the selected pairs, each at its own candidate time (disjoint, so no races)."""
+    for _ in range(1):
+        lc[L_RESOLVED] = lc[L_RESOLVED] + lc[L_PAIRS]
     L = par[P_L]
     tol = par[P_TOL]
     e, beta, mu, k, t_c = par[P_E], par[P_BETA], par[P_MU], par[P_K], par[P_TC]
@@ -498,11 +527,11 @@ def join_pending(i, rid, t1, cand_t: f64a, pend_mark: i32a, pend_next: i32a, lc:
             pend_next[ti.atomic_add(lc[L_NEXT], 1)] = i
 
 
-@ti.kernel
-def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, pend_next: i32a,
+@ti.func
+def repredict(rid, t1, pair_i: i32a, pair_j: i32a, pend: i32a, pend_next: i32a,
               cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a,
               nbr: i32a, nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, lc: i32a,
-              par: f64a, cap: ti.i32, exact: ti.template()):
+              par: f64a, cap, exact: ti.template()):
     """After a round, in one launch: new candidates for the collided spheres (full) and their
     neighbours (full if their partner collided, else only against the collided spheres), the
     new pending list, and the next round's pairs. A neighbour is updated by whichever collided
@@ -548,6 +577,26 @@ def repredict(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, p
         i = pend_next[q]
         if select(i, t1, cand_t, cand_p, nbr, nn, cap, exact):
             pair_i[ti.atomic_add(lc[L_PAIRS], 1)] = i
+
+
+@ti.kernel
+def play_round(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, pend_next: i32a,
+               cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
+               path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, col_mark: i32a,
+               touch_mark: i32a, pend_mark: i32a, lc: i32a, tot: i64a, energy: f64a, par: f64a,
+               rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a, cap: ti.i32,
+               rough: ti.template(), friction: ti.template(), tc: ti.template(),
+               orientation: ti.template(), record: ti.template(), real: ti.template(),
+               exact: ti.template()) -> ti.i32:
+    """One round in one launch (a launch costs more than the work of a round at small N):
+    the selected pairs resolved, the candidates they touch predicted again, the next round's
+    pairs selected; returns the status (round_status)."""
+    resolve_pairs(rid, pair_i, pair_j, cand_t, cand_p, pos, vel, spin, clock, path, quat, last,
+                  col_mark, lc, tot, energy, par, rec_i, rec_j, rec_t, ident,
+                  rough, friction, tc, orientation, record, real)
+    repredict(rid, t1, pair_i, pair_j, pend, pend_next, cand_t, cand_p, pos, vel, clock, nbr, nn,
+              col_mark, touch_mark, pend_mark, lc, par, cap, exact)
+    return round_status(lc, exact)
 
 
 # --------------------------------------------------------------------------- serial repair
@@ -616,10 +665,11 @@ def serial_step(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, lea
 # --------------------------------------------------------------------------- whole-system passes
 @ti.kernel
 def finish_step(t1: ti.f64, pos: vec3a, vel: vec3a, clock: f64a, path: f64a, spin: vec3a,
-                quat: vec4a, orientation: ti.template(), real: ti.template()):
-    """Everyone to the end of the step."""
+                quat: vec4a, tot: i64a, orientation: ti.template(), real: ti.template()) -> ti.i64:
+    """Everyone to the end of the step; returns the number of collisions so far."""
     for i in pos:
         bring_to(i, t1, pos, vel, clock, path, spin, quat, orientation, real)
+    return tot[T_COLL]
 
 
 @ti.kernel
@@ -803,7 +853,7 @@ class SteppedEngine(Engine):
         self.last = arr(ti.f64, n if r.tc else 1, -INF)  # physical time of the last collision
         self.cand_t, self.cand_p = arr(ti.f64, n, INF), arr(ti.i32, n, NONE)
         self.path, self.dstart = arr(ti.f64, n), arr(ti.f64, n)
-        self.bound_chunks = arr(ti.f64, 2 * BOUND_CHUNKS)
+        self.bound_chunks = arr(ti.f64, 2 * BOUND_CHUNKS + 1)
         self.ref, self.ref_old = vec(n), vec(n)
         self.cell, self.sorted_ids = arr(ti.i32, n), arr(ti.i32, n)
         self.sorted_pos = vec(n)
@@ -813,7 +863,6 @@ class SteppedEngine(Engine):
         self.lc = arr(ti.i32, 8)
         self.tot = arr(ti.i64, 2)
         self.energy = arr(ti.f64, 1)
-        self.bound = arr(ti.f64, 2)
         self.gap = arr(ti.f64, 1)
         self.par = ti.ndarray(ti.f64, shape=10)
         self.nn = arr(ti.i32, n)
@@ -864,9 +913,7 @@ class SteppedEngine(Engine):
         steps (so that a list lasts that long), kept between 0.1 and what the box allows."""
         if self.fixed_skin is not None:
             return min(self.fixed_skin, self.max_skin)
-        top_speeds(self.vel, self.bound_chunks, self.bound)
-        v1, v2 = self.bound.to_numpy()
-        s = SKIN_MARGIN * self.list_steps * (v1 + v2) * (dt if math.isfinite(dt) else 0.0)
+        s = SKIN_MARGIN * self.list_steps * self._top_speeds * (dt if math.isfinite(dt) else 0.0)
         return min(max(s, 0.1), self.max_skin)
 
     def _rebuild(self, dt: float) -> None:
@@ -874,6 +921,7 @@ class SteppedEngine(Engine):
         the new pairs only while they are valid, else predicted for everyone."""
         st = self.state
         old_cut2 = (1.0 + self.skin) ** 2
+        self._top_speeds = top_speeds(self.vel, self.bound_chunks)  # the two largest, summed
         self.skin = self._auto_skin(dt)
         self._write_par()
         L = st.box_length
@@ -894,9 +942,8 @@ class SteppedEngine(Engine):
             self._set_cap(int(2 * expected * theory.contact_value(self.phi) + 8))
         while True:
             self.lc.fill(0)
-            build_lists(self.sorted_pos, self.cell, self.start, self.sorted_ids, self.nbr, self.nn,
-                        self.lc, self.par, ncell, self.cap, self._buf_size)
-            need = int(self.lc.to_numpy()[L_OVERFLOW])
+            need = build_lists(self.sorted_pos, self.cell, self.start, self.sorted_ids, self.nbr,
+                               self.nn, self.lc, self.par, ncell, self.cap, self._buf_size)
             if need <= self.cap:
                 break
             self._set_cap(int(need * 1.5) + 4)
@@ -979,45 +1026,33 @@ class SteppedEngine(Engine):
         copy_state(*src, *dst, r.rough, r.tc, self.orientation)
 
     def _bound(self, dt: float, use_path: bool) -> float:
-        displacement_bound(self.pos, self.vel, self.ref, self.dstart, self.path, self.bound_chunks,
-                           dt if math.isfinite(dt) else 0.0, int(use_path), self.bound)
-        b = self.bound.to_numpy()
-        return float(b[0] + b[1])
+        return displacement_bound(self.pos, self.vel, self.ref, self.dstart, self.path, self.bound_chunks,
+                                  dt if math.isfinite(dt) else 0.0, int(use_path))
 
     def _parallel_rounds(self, t1: float) -> str:
         """Rounds until no candidate lies before t1: 'ok', 'overlap' or 'deadlock'."""
         r = self.rule
         self._rid += 1
-        start_step(t1, self._rid, self.cand_t, self.cand_p, self.nbr, self.nn, self.pend,
-                   self.pend_mark, self.pair_i, self.lc, self.cap, self.exact)
-        pend, pend_next = self.pend, self.pend_next
+        status = start_step(t1, self._rid, self.cand_t, self.cand_p, self.nbr, self.nn, self.pend,
+                            self.pend_mark, self.pair_i, self.lc, self.cap, self.exact)
         rounds = 0
-        while True:
-            c = self.lc.to_numpy()
-            if self.exact and (c[L_VIOL] > 0 or c[L_LATE] > 0):
-                return "overlap"
-            if c[L_PAIRS] == 0:
-                return "ok" if c[L_PEND] == 0 else "deadlock"
+        while status == GO:
             rounds += 1
             if rounds > self.max_rounds:
                 raise CollapseError(
                     f"inelastic collapse at t = {self.time:.6g}: more than {self.max_rounds} rounds "
                     f"in one step; switch on the TC model ([collision] tc = ...) to go on")
-            self.stats["parallel_collisions"] += int(c[L_PAIRS])
             self.stats["rounds"] += 1
             self._rid += 1
-            rid = self._rid
-            resolve_pairs(rid, self.pair_i, self.pair_j, self.cand_t, self.cand_p, self.pos,
-                          self.vel, self.spin, self.clock, self.path, self.quat, self.last,
-                          self.col_mark, self.lc, self.tot, self.energy, self.par,
-                          self.rec_i, self.rec_j, self.rec_t, self.ident,
-                          r.rough, r.friction, r.tc, self.orientation, self.record, self.real)
-            repredict(rid, t1, self.pair_i, self.pair_j, pend, pend_next,
-                      self.cand_t, self.cand_p, self.pos, self.vel, self.clock, self.nbr, self.nn,
-                      self.col_mark, self.touch_mark, self.pend_mark, self.lc, self.par, self.cap,
-                      self.exact)
-            pend, pend_next = pend_next, pend
-            self.pend, self.pend_next = pend, pend_next
+            status = play_round(self._rid, t1, self.pair_i, self.pair_j, self.pend, self.pend_next,
+                                self.cand_t, self.cand_p, self.pos, self.vel, self.spin, self.clock,
+                                self.path, self.quat, self.last, self.nbr, self.nn, self.col_mark,
+                                self.touch_mark, self.pend_mark, self.lc, self.tot, self.energy,
+                                self.par, self.rec_i, self.rec_j, self.rec_t, self.ident, self.cap,
+                                r.rough, r.friction, r.tc, self.orientation, self.record, self.real,
+                                self.exact)
+            self.pend, self.pend_next = self.pend_next, self.pend
+        return STATUS[status]
 
     def _serial(self, t1: float) -> None:
         r = self.rule
@@ -1039,8 +1074,9 @@ class SteppedEngine(Engine):
         deadlock (ties) is replayed serially at once."""
         self.lc.fill(0)
         status = self._parallel_rounds(t1)
+        c = self.lc.to_numpy()
+        self.stats["parallel_collisions"] += int(c[L_RESOLVED])
         if status == "ok" or not (self.exact or status == "deadlock"):
-            c = self.lc.to_numpy()
             self.stats["violations"] += int(c[L_VIOL])
             self.stats["late_collisions"] += int(c[L_LATE])
         else:
@@ -1057,8 +1093,8 @@ class SteppedEngine(Engine):
                 return
             self.lc.fill(0)
             self._serial(t1)
-        finish_step(t1, self.pos, self.vel, self.clock, self.path, self.spin, self.quat,
-                    self.orientation, self.real)
+        self._collisions = finish_step(t1, self.pos, self.vel, self.clock, self.path, self.spin,
+                                       self.quat, self.tot, self.orientation, self.real)
 
     def _step(self, t1: float) -> float:
         """One step from self._now towards t1 (see the module docstring); returns where it
@@ -1069,7 +1105,7 @@ class SteppedEngine(Engine):
         if self._bound(dt, use_path=False) > self.skin:
             self._rebuild(dt)
             fresh = True
-            while self._bound(dt, use_path=False) > self.skin:
+            while self._top_speeds * dt > self.skin:  # the bound on fresh lists
                 dt *= 0.5
             t1 = self._now + dt
         zero_path(self.path)
@@ -1113,7 +1149,7 @@ class SteppedEngine(Engine):
             if not math.isfinite(t1):
                 break  # nothing moves and no time limit
             self._step(t1)
-            self.collisions = int(self.tot.to_numpy()[T_COLL])
+            self.collisions = self._collisions  # as the step's last finish_step counted
         self._check_overlap()
         if self.needs_rescale():
             self._rescale()
