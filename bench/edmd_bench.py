@@ -8,7 +8,6 @@ advances of `collisions` collisions per particle each; prints the median and the
 
 import argparse
 import json
-import platform
 import statistics
 import sys
 import time
@@ -18,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from granular.engines import make_engine  # noqa: E402
 from granular.initial import make_initial_state  # noqa: E402
+from granular.machine import describe  # noqa: E402
 from granular.run import init_taichi  # noqa: E402
 from granular.scene import load_scene_text, scene_text  # noqa: E402
 
@@ -63,7 +63,7 @@ def main() -> None:
         print(f"{label:32s} phi={phi:<4} N={args.n}: {row['median'] / 1e6:.3f} M collisions/s "
               f"(min {row['min'] / 1e6:.3f}, max {row['max'] / 1e6:.3f})", flush=True)
     if args.json:
-        args.json.write_text(json.dumps({"machine": platform.processor() or platform.machine(),
+        args.json.write_text(json.dumps({"machine": describe(),
                                          "rows": rows}, indent=2))
 
 

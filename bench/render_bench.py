@@ -6,7 +6,6 @@ after JIT warm-up, for random states of N spheres at packing fraction phi.
 Not a test: the figure depends on the machine (name it when quoting it)."""
 
 import argparse
-import platform
 import statistics
 import sys
 import time
@@ -16,6 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 import taichi as ti
+from granular.machine import describe
 
 
 def main() -> None:
@@ -36,7 +36,7 @@ def main() -> None:
     from granular.render.settings import RenderSettings
     from granular.state import State
 
-    print(f"machine: {platform.processor() or platform.machine()}, arch = {args.arch}, "
+    print(f"machine: {describe()}, arch = {args.arch}, "
           f"{args.width}x{args.height}, phi = {args.phi}, colouring = {args.colouring}")
     for n in args.n:
         L = theory.box_length(n, args.phi)

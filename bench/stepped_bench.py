@@ -8,11 +8,11 @@ against edmd, side by side in one run on this machine: an elastic smooth gas aft
 import argparse
 import itertools
 import json
-import platform
 import time
 
 
 from granular.collision import RuleFlags
+from granular.machine import describe
 from granular.run import init_taichi
 from granular.scene import load_scene_text
 from granular.state import State
@@ -74,7 +74,7 @@ def main():
     rule = RuleFlags(rough=False, friction=False, tc=False)
     common = dict(rule=rule, normal_restitution=1.0, tangential_restitution=-1.0, friction=None, tc=None)
     rows = []
-    print(f"machine: {platform.processor() or platform.machine()}, arch {args.arch}")
+    print(f"machine: {describe()}, arch {args.arch}")
     for n in args.n:
         for phi in args.phi:
             scene = load_scene_text(SCENE.format(n=n, phi=phi), "bench")
