@@ -123,10 +123,11 @@ def nearest_image(dr, L):
 
 # --------------------------------------------------------------------------- neighbours
 @ti.kernel
-def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L: ti.f64, ncell: ti.i32,
-                 real: ti.template()):
-    """Positions into [0, L) (all clocks equal), reference positions for displacements, and the
-    cell of every sphere counted (first pass of the counting sort)."""
+def wrap_and_bin(pos: vec3a, ref: vec3a, dstart: f64a, cell: i32a, count: i32a, fill: i32a, L: ti.f64,
+                 ncell: ti.i32, real: ti.template()):
+    """Positions into [0, L) (all clocks equal), reference positions for displacements (and the
+    displacements zeroed), and the cell of every sphere counted (first pass of the counting
+    sort)."""
     for c in count:
         count[c] = 0
         fill[c] = 0
@@ -137,6 +138,7 @@ def wrap_and_bin(pos: vec3a, ref: vec3a, cell: i32a, count: i32a, fill: i32a, L:
                 x[a] = 0.0
         pos[i] = ti.cast(x, real)
         ref[i] = pos[i]
+        dstart[i] = 0.0
         g = ti.min(ti.cast(ti.floor(x / L * ncell), ti.i32), ncell - 1)
         c = g[0] + ncell * (g[1] + ncell * g[2])
         cell[i] = c
@@ -255,7 +257,8 @@ def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f
                        dt: ti.f64, use_path: ti.i32) -> ti.f64:
     """The sum of the two largest bounds on a sphere's displacement since the last build over
     the step: |r_i - ref_i| at the step's start plus |v_i| dt (before the step, use_path = 0,
-    which also stores the start displacement) or plus the path actually flown (after it).
+    which also stores the start displacement and zeroes the path flown) or plus the path
+    actually flown (after it).
     Reduced per chunk, then serially over the chunks (float atomics on one word serialise)."""
     n = pos.shape[0]
     per = (n + BOUND_CHUNKS - 1) // BOUND_CHUNKS
@@ -268,6 +271,7 @@ def displacement_bound(pos: vec3a, vel: vec3a, ref: vec3a, dstart: f64a, path: f
             else:
                 d0 = (pos[i] - ref[i]).norm()
                 dstart[i] = d0
+                path[i] = 0.0
                 d = d0 + vel[i].norm() * dt
             m1, m2 = top2(m1, m2, d)
         chunk[2 * c] = m1
@@ -737,12 +741,6 @@ def identity(ids: i32a):
 
 
 @ti.kernel
-def zero_path(path: f64a):
-    for i in path:
-        path[i] = 0.0
-
-
-@ti.kernel
 def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template(),
                      real: ti.template()):
     """v <- (v - drift) factor, w <- w factor; clocks restart at 0 (all equal before).
@@ -932,7 +930,8 @@ class SteppedEngine(Engine):
             self.count = ti.ndarray(ti.i32, shape=ncell ** 3)
             self.fill = ti.ndarray(ti.i32, shape=ncell ** 3)
             self.start = ti.ndarray(ti.i32, shape=ncell ** 3 + 1)
-        wrap_and_bin(self.pos, self.ref, self.cell, self.count, self.fill, L, ncell, self.real)
+        wrap_and_bin(self.pos, self.ref, self.dstart, self.cell, self.count, self.fill, L, ncell,
+                     self.real)
         scatter_cells(self.pos, self.cell, self.count, self.start, self.fill, self.sorted_ids,
                       self.sorted_pos)
         if self.sort_every and self.stats["rebuilds"] % self.sort_every == 0:
@@ -948,7 +947,6 @@ class SteppedEngine(Engine):
                 break
             self._set_cap(int(need * 1.5) + 4)
         self.stats["rebuilds"] += 1
-        self.dstart.fill(0.0)
         self.lc.fill(0)
         if self._candidates_valid:
             renew_candidates(self.pos, self.vel, self.clock, self.ref_old, self.nbr, self.nn,
@@ -1108,7 +1106,6 @@ class SteppedEngine(Engine):
             while self._top_speeds * dt > self.skin:  # the bound on fresh lists
                 dt *= 0.5
             t1 = self._now + dt
-        zero_path(self.path)
         self._copy(forward=True)
         while True:
             self._resolve_interval(self._now, t1, 0, self.ck)
