@@ -15,9 +15,9 @@ conflict-free pairs is resolved in parallel, until no candidate lies before the 
   round, approximate: every overlap found is counted (``violations``) and resolved at once.
 
 A round is one kernel launch (play_round), and the kernels that end a phase return what the
-host needs (a status, a bound, a count) instead of the host reading arrays back: below
-N = 1e5 a launch (about 35 us and 12 us per array argument here) and a read-back (150 us)
-cost more than a round's work.
+host needs (a status, a bound, a count) instead of the host reading arrays back: a launch
+(about 35 us and 12 us per array argument here) and a read-back (150 us) cost as much as a
+round's work at N = 1e4, and still half of a step's time there.
 
 Re-prediction after a round touches only the collided spheres and their neighbours: a sphere's
 candidate can only be invalidated by its partner colliding, and only a collided sphere can offer
