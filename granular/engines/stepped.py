@@ -592,7 +592,7 @@ def play_round(rid: ti.i32, t1: ti.f64, pair_i: i32a, pair_j: i32a, pend: i32a, 
                rough: ti.template(), friction: ti.template(), tc: ti.template(),
                orientation: ti.template(), record: ti.template(), real: ti.template(),
                exact: ti.template()) -> ti.i32:
-    """One round in one launch (a launch costs more than the work of a round at small N):
+    """One round in one launch (at N = 1e4 a launch costs as much as a round's work):
     the selected pairs resolved, the candidates they touch predicted again, the next round's
     pairs selected; returns the status (round_status)."""
     resolve_pairs(rid, pair_i, pair_j, cand_t, cand_p, pos, vel, spin, clock, path, quat, last,
