@@ -200,8 +200,8 @@ def pairs_within(positions, L, cut):
 
 
 def test_lists_hold_every_pair_within_the_cut_off_also_after_an_overflow():
-    """The lists against brute force at a rebuild (a wide skin: lists of 20 to 40, longer
-    than the build's smallest local buffer); then from a capacity of 2, which the build must
+    """The lists against brute force at a rebuild (a wide skin: lists of 20 to 40, each pair
+    found once and written into both lists); then from a capacity of 2, which the build must
     find too small and raise until every list fits (the same pairs again)."""
     scene, fresh = start(n=400, phi=0.3, beta=0.0, seed=3)
     eng = stepped(scene, fresh(), skin=1.2)

@@ -150,9 +150,9 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
                   sorted_pos: vec3a):
     """Prefix sum of the counts and the scatter by cell, with a copy of the positions in cell
     order (the list build then reads memory in sequence). The sum and the slots are serial: in
-    a cell the spheres keep their order, so the spatial sort, the lists and every sum over
-    spheres are the same from run to run (a parallel scatter ordered each cell by thread
-    timing); the copy is parallel."""
+    a cell the spheres keep their order, so the spatial sort and every sum over spheres are the
+    same from run to run (a parallel scatter ordered each cell by thread timing); the copy is
+    parallel."""
     ti.loop_config(serialize=True)
     for c in range(count.shape[0]):
         if c == 0:
@@ -169,33 +169,38 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
 
 
 @ti.func
-def scan_slots(q, ri, shift, lo, hi, m, sorted_pos: vec3a, sorted_ids: i32a, buf: ti.template(), cut2):
-    """Append to the local list ``buf`` every sphere in slots [lo, hi) within sqrt(cut2) (their
-    positions moved by ``shift``, a periodic image); returns the new count (which may exceed
-    the buffer: the last entry is then overwritten, and the caller sees the overflow)."""
+def pair_slots(i, q, ri, shift, lo, hi, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, nn: i32a, cut2, cap):
+    """Every sphere j in slots [lo, hi) within sqrt(cut2) of i (positions moved by ``shift``, a
+    periodic image) goes into i's list and i into j's, each at a slot taken atomically (a slot
+    beyond cap is counted but not written: the caller sees the overflow)."""
     d0 = shift - ri
-    top = ti.static(buf.n - 1)
     for s in range(lo, hi):
-        # branch-free: the slot is written every time, kept only if accepted
         dr = sorted_pos[s] + d0
-        buf[ti.min(m, top)] = sorted_ids[s]
-        m += ti.select((dr.dot(dr) < cut2) & (s != q), 1, 0)
-    return m
+        if dr.dot(dr) < cut2:
+            j = sorted_ids[s]
+            a = ti.atomic_add(nn[i], 1)
+            b = ti.atomic_add(nn[j], 1)
+            if a < cap:
+                nbr[i * cap + a] = j
+            if b < cap:
+                nbr[j * cap + b] = i
 
 
 @ti.kernel
 def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nbr: i32a, nn: i32a,
-                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32, buf_size: ti.template()) -> ti.i32:
-    """Verlet lists: every j != i within 1 + skin among the 27 cells around i (ncell >= 3),
-    the periodic image taken per neighbour cell (no rounding per pair). The three cells of a
-    row are one run of slots unless the row wraps around the box. A list is gathered in a local
-    buffer (``buf_size`` >= cap entries) and copied out at the end: with every candidate stored
-    straight into the ``nbr`` ndarray, the build took 1.25x as long (N = 256 000, phi = 0.1;
-    seemingly each store through an ndarray makes the loads after it fetch their arrays anew).
-    Returns the longest list found if one overflowed the capacity, else 0.
-    """
+                lc: i32a, par: f64a, ncell: ti.i32, cap: ti.i32) -> ti.i32:
+    """Verlet lists: every pair within 1 + skin, each found once, from the half of the 27 cells
+    around a sphere's cell that lies ahead of it (the rest of its own cell, the next cell of
+    its row, and four rows of three cells), and written into both lists (ncell >= 3, the
+    periodic image taken per neighbour cell, no rounding per pair). Against scanning all 27
+    cells for every sphere this halves the distances taken (0.8x the time, N = 256 000, phi =
+    0.1 and 0.3). The order within a list follows thread timing; no result depends on it
+    (every use of a list takes a minimum by (time, partner), a minimum or a yes/no over all of
+    it). Returns the longest list found if one overflowed the capacity, else 0."""
     L = par[P_L]
     cut2 = par[P_CUT2]
+    for i in nn:
+        nn[i] = 0
     for q in range(sorted_pos.shape[0]):
         i = sorted_ids[q]  # cell order: neighbouring spheres are read together
         ri = sorted_pos[q]
@@ -203,29 +208,30 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
         gx = c % ncell
         gy = (c // ncell) % ncell
         gz = c // (ncell * ncell)
-        m = 0
-        buf = ti.Vector.zero(ti.i32, buf_size)
-        for dz in range(-1, 2):
+        zero = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        row = ncell * (gy + ncell * gz)
+        pair_slots(i, q, ri, zero, q + 1, start[row + gx + 1], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
+        x, sx = wrap(gx + 1, ncell, L)
+        pair_slots(i, q, ri, ti.Vector([sx, 0.0, 0.0], dt=ti.f64), start[row + x], start[row + x + 1],
+                   sorted_pos, sorted_ids, nbr, nn, cut2, cap)
+        for k in range(4):  # the rows ahead: (dz, dy) = (0, 1), (1, -1), (1, 0), (1, 1)
+            dz = 0 if k == 0 else 1
+            dy = 1 if k == 0 else k - 2
             z, sz = wrap(gz + dz, ncell, L)
-            for dy in range(-1, 2):
-                y, sy = wrap(gy + dy, ncell, L)
-                row = ncell * (y + ncell * z)
-                if gx >= 1 and gx <= ncell - 2:
-                    shift = ti.Vector([0.0, sy, sz], dt=ti.f64)
-                    m = scan_slots(q, ri, shift, start[row + gx - 1], start[row + gx + 2], m,
-                                   sorted_pos, sorted_ids, buf, cut2)
-                else:
-                    for dx in range(-1, 2):
-                        x, sx = wrap(gx + dx, ncell, L)
-                        shift = ti.Vector([sx, sy, sz], dt=ti.f64)
-                        m = scan_slots(q, ri, shift, start[row + x], start[row + x + 1], m,
-                                       sorted_pos, sorted_ids, buf, cut2)
-        kept = ti.min(m, cap)
-        for a in range(kept):
-            nbr[i * cap + a] = buf[a]
-        nn[i] = kept
-        if m > cap:
-            ti.atomic_max(lc[L_OVERFLOW], m)
+            y, sy = wrap(gy + dy, ncell, L)
+            row = ncell * (y + ncell * z)
+            if gx >= 1 and gx <= ncell - 2:  # the three cells of a row are one run of slots
+                pair_slots(i, q, ri, ti.Vector([0.0, sy, sz], dt=ti.f64), start[row + gx - 1],
+                           start[row + gx + 2], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
+            else:
+                for dx in range(-1, 2):
+                    x, sx = wrap(gx + dx, ncell, L)
+                    pair_slots(i, q, ri, ti.Vector([sx, sy, sz], dt=ti.f64), start[row + x],
+                               start[row + x + 1], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
+    for i in nn:
+        if nn[i] > cap:
+            ti.atomic_max(lc[L_OVERFLOW], nn[i])
+            nn[i] = cap
     return lc[L_OVERFLOW]
 
 
@@ -942,7 +948,7 @@ class SteppedEngine(Engine):
         while True:
             self.lc.fill(0)
             need = build_lists(self.sorted_pos, self.cell, self.start, self.sorted_ids, self.nbr,
-                               self.nn, self.lc, self.par, ncell, self.cap, self._buf_size)
+                               self.nn, self.lc, self.par, ncell, self.cap)
             if need <= self.cap:
                 break
             self._set_cap(int(need * 1.5) + 4)
@@ -958,8 +964,6 @@ class SteppedEngine(Engine):
 
     def _set_cap(self, cap: int) -> None:
         self.cap = cap
-        # the build's local list: a power of two (few kernel variants), at least the capacity
-        self._buf_size = max(16, 1 << (cap - 1).bit_length())
         self.nbr = ti.ndarray(ti.i32, shape=self.state.n * cap)
 
     def _exchange(self, to_state: bool) -> None:
