@@ -199,17 +199,19 @@ def pairs_within(positions, L, cut):
     return {(int(i), int(j)) for i, j in zip(*np.nonzero(close))}
 
 
-def test_lists_hold_every_pair_within_the_cut_off_also_after_an_overflow():
-    """The lists against brute force at a rebuild (a wide skin: lists of 20 to 40, each pair
-    found once and written into both lists); then from a capacity of 2, which the build must
-    find too small and raise until every list fits (the same pairs again)."""
+@pytest.mark.parametrize("skin", [1.2, 1.9])
+def test_lists_hold_every_pair_within_the_cut_off_also_after_an_overflow(skin):
+    """The lists against brute force at a rebuild (wide skins: lists of 20 to 60, each pair
+    found once and written into both lists; 4 and 3 cells a side, where the cells ahead wrap
+    around the box); then from a capacity of 2, which the build must find too small and
+    raise until every list fits (the same pairs again)."""
     scene, fresh = start(n=400, phi=0.3, beta=0.0, seed=3)
-    eng = stepped(scene, fresh(), skin=1.2)
+    eng = stepped(scene, fresh(), skin=skin)
     eng.advance(until_collisions=300)
     eng._rebuild(eng._dt)
     L, cut = eng.state.box_length, 1.0 + eng.skin
     expected = pairs_within(eng.ref.to_numpy(), L, cut)
-    assert int(eng.nn.to_numpy().max()) > 16
+    assert int(eng.nn.to_numpy().max()) > 16 and eng.ncell == {1.2: 4, 1.9: 3}[skin]
     assert listed_pairs(eng) == expected
     eng._set_cap(2)
     eng._rebuild(eng._dt)
