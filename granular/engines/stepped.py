@@ -169,7 +169,7 @@ def scatter_cells(pos: vec3a, cell: i32a, count: i32a, start: i32a, fill: i32a, 
 
 
 @ti.func
-def pair_slots(i, q, ri, shift, lo, hi, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, nn: i32a, cut2, cap):
+def pair_slots(i, ri, shift, lo, hi, sorted_pos: vec3a, sorted_ids: i32a, nbr: i32a, nn: i32a, cut2, cap):
     """Every sphere j in slots [lo, hi) within sqrt(cut2) of i (positions moved by ``shift``, a
     periodic image) goes into i's list and i into j's, each at a slot taken atomically (a slot
     beyond cap is counted but not written: the caller sees the overflow)."""
@@ -210,9 +210,9 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
         gz = c // (ncell * ncell)
         zero = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
         row = ncell * (gy + ncell * gz)
-        pair_slots(i, q, ri, zero, q + 1, start[row + gx + 1], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
+        pair_slots(i, ri, zero, q + 1, start[row + gx + 1], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
         x, sx = wrap(gx + 1, ncell, L)
-        pair_slots(i, q, ri, ti.Vector([sx, 0.0, 0.0], dt=ti.f64), start[row + x], start[row + x + 1],
+        pair_slots(i, ri, ti.Vector([sx, 0.0, 0.0], dt=ti.f64), start[row + x], start[row + x + 1],
                    sorted_pos, sorted_ids, nbr, nn, cut2, cap)
         for k in range(4):  # the rows ahead: (dz, dy) = (0, 1), (1, -1), (1, 0), (1, 1)
             dz = 0 if k == 0 else 1
@@ -221,12 +221,12 @@ def build_lists(sorted_pos: vec3a, cell: i32a, start: i32a, sorted_ids: i32a, nb
             y, sy = wrap(gy + dy, ncell, L)
             row = ncell * (y + ncell * z)
             if gx >= 1 and gx <= ncell - 2:  # the three cells of a row are one run of slots
-                pair_slots(i, q, ri, ti.Vector([0.0, sy, sz], dt=ti.f64), start[row + gx - 1],
+                pair_slots(i, ri, ti.Vector([0.0, sy, sz], dt=ti.f64), start[row + gx - 1],
                            start[row + gx + 2], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
             else:
                 for dx in range(-1, 2):
                     x, sx = wrap(gx + dx, ncell, L)
-                    pair_slots(i, q, ri, ti.Vector([sx, sy, sz], dt=ti.f64), start[row + x],
+                    pair_slots(i, ri, ti.Vector([sx, sy, sz], dt=ti.f64), start[row + x],
                                start[row + x + 1], sorted_pos, sorted_ids, nbr, nn, cut2, cap)
     for i in nn:
         if nn[i] > cap:
