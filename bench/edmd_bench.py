@@ -1,4 +1,4 @@
-"""Collisions per second of the exact engine (issue: foundation, speed target).
+"""Collisions per second of the exact engine.
 
     python bench/edmd_bench.py [--n 32000] [--collisions 20] [--repeats 3]
 

@@ -1,4 +1,4 @@
-"""The GPU check of issue 3, prepared for a session that is lent an NVIDIA GPU (none was yet).
+"""The GPU check of the stepped engine, for a machine with an NVIDIA GPU.
 
 For N = 1e5, 1e6, 1e7 (rough inelastic gas, e = 0.9, beta = 0, phi = 0.1, one seed each) it
 times ``stepped`` (exact, default step) and ``edmd`` on CUDA, and checks that stepped's T and

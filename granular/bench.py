@@ -1,4 +1,4 @@
-"""``granular bench``: how fast the kernels run on this machine (issue 5, points 2 and 5).
+"""``granular bench``: how fast the kernels run on this machine.
 
 Sections (``--only`` picks some):
 

@@ -1,4 +1,4 @@
-"""The rough-sphere collision rule of physics.md ("The collision rule"), for both engines.
+"""The rough-sphere collision rule of docs/model.md ("The collision rule"), for both engines.
 
 ``resolve`` is the one Taichi function that every engine calls; ``resolve_numpy`` is its
 plain NumPy twin for tests. Units a = M = 1, so I = k/4.
@@ -41,7 +41,7 @@ def walton_beta(vn_abs, vt_norm, e, beta0, mu, k):
 
 @ti.func
 def tc_elastic(t_phys, last_i, last_j, t_c):
-    """The TC model (physics.md): the collision is elastic in its normal part if either sphere
+    """The TC model (docs/model.md): the collision is elastic in its normal part if either sphere
     collided less than t_c ago (physical times)."""
     return (t_phys - last_i < t_c) or (t_phys - last_j < t_c)
 
@@ -49,7 +49,7 @@ def tc_elastic(t_phys, last_i, last_j, t_c):
 @ti.func
 def resolve(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
             rough: ti.template(), friction: ti.template()):
-    """Velocity and spin changes of a colliding pair (physics.md, the collision rule).
+    """Velocity and spin changes of a colliding pair (docs/model.md, the collision rule).
 
     ``n`` is the unit vector from 1 to 2 at contact. Returns ``(dv, dw, dE)``:
     v1' = v1 + dv, v2' = v2 - dv, w1' = w1 + dw, w2' = w2 + dw, and dE the kinetic

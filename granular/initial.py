@@ -1,4 +1,4 @@
-"""The initial state (issue: foundation, point 4): no overlaps up to phi = 0.5, Maxwellian
+"""The initial state : no overlaps up to phi = 0.5, Maxwellian
 velocities and spins at exactly the requested temperatures, zero total momentum.
 
 Positions start on an FCC lattice with more sites than spheres (random vacancies), each site

@@ -1,5 +1,5 @@
 """Free flight between collisions, shared by both engines: r advances linearly, w is constant,
-so the orientation turns exactly by the angle |w| dt about w (physics.md, Particles)."""
+so the orientation turns exactly by the angle |w| dt about w (docs/model.md, particles)."""
 
 import math
 

@@ -1,5 +1,5 @@
 """Figures like the paper's: T and R against time on log-log axes with the theory and the
-t^-2 asymptotes, and R/T against time (physics.md points 4 and 5)."""
+t^-2 asymptotes, and R/T against time (docs/model.md, asymptotic ratio and algebraic decay)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def theory_curves(scene, t: np.ndarray, T0: float, R0: float) -> tuple[np.ndarra
 
 
 def asymptote_amplitude(scene, t_end: float, T0: float, R0: float) -> float | None:
-    """C of the late-time law T ~ C / t^2 (Haff with two temperatures, physics.md point 5),
+    """C of the late-time law T ~ C / t^2 (Haff with two temperatures, docs/model.md, algebraic decay),
     from the theory at its last point t1: T(t) = T1 / (1 + (t - t1)/t0)^2 -> T1 t0^2 / t^2."""
     c, s = scene.collision, scene.system
     e, beta, k, phi = c.normal_restitution, c.tangential_restitution, s.inertia_factor, s.packing_fraction

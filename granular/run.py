@@ -1,4 +1,4 @@
-"""``granular run``: a scene in, a log, a plot and a summary out (issue: foundation, point 9).
+"""``granular run``: a scene in, a log, a plot and a summary out.
 
 Nothing is written before the scene has been checked; outputs go to ``renders/<scene>/``
 unless ``--out`` says otherwise: ``log.h5`` (H5MD energy log), ``energy.png``,

@@ -28,7 +28,7 @@ __all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene",
 
 @dataclass(frozen=True)
 class System:
-    """N unit spheres in a cubic periodic box (physics.md, Particles)."""
+    """N unit spheres in a cubic periodic box (docs/model.md, particles)."""
 
     n: int = param(lo=2, hi=100_000_000, doc="number of spheres")
     packing_fraction: float = param(lo=0.0, hi=0.5, lo_open=True, doc="phi = N pi a^3 / (6 V)")

@@ -5,7 +5,7 @@ Order of one pass of :meth:`Simulation.run`:
 1. ask every trigger for its next firing, and the run for its stop;
 2. ``engine.advance`` to the earliest of them (in time or in collisions); the engine leaves
    every sphere synchronised, and rescales velocities itself when the gas has cooled by
-   ``rescale_factor`` (exact, physics.md point 2);
+   ``rescale_factor`` (exact, docs/model.md, collisions as the clock);
 3. stop when a ``[run]`` criterion is met (``until_temperature_ratio`` is checked at every
    observation point, so it is met to within one observation interval);
 4. every observer whose trigger is due observes the synchronised state (all of them at the

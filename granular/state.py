@@ -2,7 +2,7 @@
 
 Velocities and spins are stored in *internal* units, ``velocity_scale`` times the
 physical ones: hard-sphere dynamics is invariant under a common rescaling of all
-velocities and spins (physics.md point 2), so a cooling run may rescale to avoid
+velocities and spins (docs/model.md, collisions as the clock), so a cooling run may rescale to avoid
 underflow. Physical time is ``time_offset + velocity_scale * internal_time``.
 """
 

@@ -1,4 +1,4 @@
-"""``granular stress``: numerical stability in the hardest corners (issue 5, point 4).
+"""``granular stress``: numerical stability in the hardest corners.
 
 Each case is a small scene run with the exact engine (edmd, or stepped in f32 for the case
 ``f32_against_f64``); every case is checked for the same invariants (no NaN or inf, no overlap

@@ -1,4 +1,4 @@
-"""Kinetic theory of the homogeneous cooling rough gas (physics.md, "The theory").
+"""Kinetic theory of the homogeneous cooling rough gas (docs/model.md, "The two-temperature theory").
 
 NumPy only. Units: diameter a = mass M = 1, k_B = 1. Temperatures per degree of
 freedom: T = <v^2>/3 (translational), R = I <w^2>/3 (rotational), I = k/4.
@@ -31,7 +31,7 @@ def tangential_eta(tangential_restitution: float, inertia_factor: float) -> floa
 
 @dataclass(frozen=True)
 class Coefficients:
-    """A, B, C of the two-temperature equations and the prefactor G (physics.md)."""
+    """A, B, C of the two-temperature equations and the prefactor G (docs/model.md)."""
 
     A: float
     B: float
@@ -66,7 +66,7 @@ def mean_free_time(packing_fraction: float, temperature: float) -> float:
 
 def asymptotic_ratio(normal_restitution: float, tangential_restitution: float,
                      inertia_factor: float) -> float:
-    """R/T -> r = c + sqrt(1 + c^2), c = (A - C) / (2 B) (physics.md point 4).
+    """R/T -> r = c + sqrt(1 + c^2), c = (A - C) / (2 B) (docs/model.md, asymptotic ratio).
 
     For beta = -1 (B = 0) the spins never change while T decays, so r = inf.
     """
@@ -80,7 +80,7 @@ def asymptotic_ratio(normal_restitution: float, tangential_restitution: float,
 def initial_rates(normal_restitution: float, tangential_restitution: float,
                   inertia_factor: float, packing_fraction: float,
                   temperature: float) -> tuple[float, float]:
-    """(dT/dt, dR/dt) at T = R = T0 (physics.md point 3)."""
+    """(dT/dt, dR/dt) at T = R = T0 (docs/model.md, initial rates)."""
     e, beta, k = normal_restitution, tangential_restitution, inertia_factor
     G = coefficients(e, beta, k, packing_fraction).G
     scale = G / 4.0 * temperature ** 1.5
@@ -98,7 +98,7 @@ def rate_matrix(normal_restitution: float, tangential_restitution: float,
 
 def temperatures_vs_collisions(s, normal_restitution: float, tangential_restitution: float,
                                inertia_factor: float, T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form T(s), R(s) of the linear collision-count equations (physics.md point 2).
+    """Closed-form T(s), R(s) of the linear collision-count equations (docs/model.md, collisions as the clock).
 
     The rate matrix is symmetric, so (T, R)(s) = V exp(L s) V^T (T0, R0).
     """
@@ -115,7 +115,7 @@ def temperatures_vs_time(t, normal_restitution: float, tangential_restitution: f
                          T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
     """T(t), R(t) of the two-temperature equations in physical time.
 
-    Uses the closed form in s and dt/ds = 1 / omega_E(T(s)) (physics.md point 1), integrated
+    Uses the closed form in s and dt/ds = 1 / omega_E(T(s)) (docs/model.md, collision frequency), integrated
     by the trapezoidal rule on a fine grid in log s; accurate to ~1e-6 relative.
     """
     t = np.asarray(t, dtype=float)
@@ -138,7 +138,7 @@ def temperatures_vs_time(t, normal_restitution: float, tangential_restitution: f
 
 def haff_time(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
               packing_fraction: float, temperature: float) -> float:
-    """t0 = 2 / (G (A - B r) sqrt(T(t1))) of T(t) = T(t1) / (1 + (t - t1)/t0)^2 (physics.md point 5).
+    """t0 = 2 / (G (A - B r) sqrt(T(t1))) of T(t) = T(t1) / (1 + (t - t1)/t0)^2 (docs/model.md, algebraic decay).
 
     For beta = -1 (no coupling) this is Haff's law with A = (1 - e^2)/4.
     """

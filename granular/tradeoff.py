@@ -1,4 +1,4 @@
-"""Run time against error (issue: benchmarks, point 3): what each accuracy setting buys.
+"""Run time against error : what each accuracy setting buys.
 
 One fixed task (a homogeneous rough gas cooled until ``T`` has fallen by ``1/temperature_ratio``)
 is run with ``edmd`` and with ``stepped`` at every setting (rule exact / mutual, several step
@@ -501,7 +501,7 @@ def task_note(task: Task) -> str:
         "about 40 collisions per particle, without the TC model (no collapse at e = 0.9). phi = 0.1 rather than "
         "a dilute 0.01, where stepped is far slower (each step's list rebuild and rounds serve ten times fewer "
         f"collisions). The price: this box (edge {L:.3g}) is {L / 17:.1f} times the critical size L_c ~ 17 "
-        "of physics.md (e = 0.9, beta = 0, phi = 0.1), so it does not stay homogeneous to the end: R/T(s) leaves "
+        "of docs/model.md (e = 0.9, beta = 0, phi = 0.1), so it does not stay homogeneous to the end: R/T(s) leaves "
         "the homogeneous plateau (about 0.55) after s ~ 20 and keeps falling (most likely the shear and "
         "clustering instability; the density field was not looked at). That "
         "is the same physics for every engine, each started from the same states, so the comparison holds, but "

@@ -1,4 +1,4 @@
-"""The collision rule on thousands of random collisions (physics.md, exact checks), the NumPy
+"""The collision rule on thousands of random collisions (docs/model.md, the collision rule), the NumPy
 twin against the Taichi function, and both branches of Walton's rule."""
 
 import numpy as np
@@ -40,7 +40,7 @@ def test_momentum_and_energy_loss(batch):
     I = k[:, None] / 4
     energy = lambda u1, u2, s1, s2: 0.5 * np.sum(u1 ** 2 + u2 ** 2 + I * (s1 ** 2 + s2 ** 2), axis=1)
     np.testing.assert_allclose(energy(v1, v2, w1, w2) - energy(a1, a2, b1, b2), dE, atol=1e-12)
-    # the closed form of physics.md
+    # the closed form of docs/model.md
     vn = np.sum(n * (v1 - v2), axis=1)
     V = contact_velocity(n, v1, v2, w1, w2)
     vt = V - np.sum(n * V, axis=1, keepdims=True) * n

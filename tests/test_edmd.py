@@ -1,5 +1,5 @@
 """The exact engine: conservation to round-off, the Enskog rate, exact stops, exact rescaling,
-reproducibility, collapse detection (physics.md; issue: foundation)."""
+reproducibility, collapse detection (docs/model.md)."""
 
 import math
 
@@ -104,7 +104,7 @@ def test_same_seed_same_run_bit_for_bit():
 
 
 def test_rescaling_keeps_physical_time_and_energies():
-    """Rescaling all velocities by a common factor is exact in s (physics.md point 2): a run that
+    """Rescaling all velocities by a common factor is exact in s (docs/model.md, collisions as the clock): a run that
     rescales whenever T falls by 1.2 gives the same T(s), R(s), t(s) as one that never does."""
     results = []
     for factor in (1.2, 1e100):

@@ -1,4 +1,4 @@
-"""Kinetic theory against the exact engine (physics.md, validation targets 1-4), on small
+"""Kinetic theory against the exact engine (docs/model.md, the two-temperature theory), on small
 ensembles: the initial decay rates, and the settling of R/T at the Maxwellian ratio."""
 
 import math
@@ -21,7 +21,7 @@ def mean_and_error(values):
 @pytest.mark.parametrize("e,beta", [(0.5, 0.0), (0.9, 0.8), (0.3, -0.7)])
 def test_initial_decay_rates(e, beta):
     """From T = R = T0: dT/ds and dR/ds (collision-count form, free of g(a)) and dT/dt, dR/dt
-    (Enskog time form, physics.md point 3), each within its statistical error."""
+    (Enskog time form, docs/model.md, initial rates), each within its statistical error."""
     n, s1, k, phi = 4000, 0.3, 0.4, 0.05
     dT_s, dR_s, dT_t, dR_t, times = [], [], [], [], []
     for seed in range(1, 6):
@@ -54,7 +54,7 @@ def test_initial_decay_rates(e, beta):
 @pytest.mark.parametrize("e,beta,s_settle", [(0.9, 0.0, 30.0), (0.5, 1.0, 15.0)])
 def test_ratio_settles_near_the_maxwellian_value(e, beta, s_settle):
     """R/T against collisions per particle settles within 10 % of r (the theory is
-    approximate, physics.md); the measured plateau is printed with its error bar."""
+    approximate, docs/model.md); the measured plateau is printed with its error bar."""
     r = theory.asymptotic_ratio(e, beta, 0.4)
     plateaus = []
     for seed in (1, 2, 3):

@@ -1,4 +1,4 @@
-"""The theory module against physics.md: the table of ratios, the closed form against a
+"""The theory module against docs/model.md: the table of ratios, the closed form against a
 direct integration, the initial rates, Haff's law."""
 
 import math
@@ -18,7 +18,7 @@ def test_asymptotic_ratio_table(e, beta, r):
 
 
 def test_ratio_from_c1_c2_form():
-    """c = (A - C)/(2B) equals c1/c2 of physics.md point 4."""
+    """c = (A - C)/(2B) equals c1/c2 of docs/model.md, asymptotic ratio."""
     for e, beta, k in [(0.3, -0.2, 0.4), (0.8, 0.7, 0.1), (0.95, 0.0, 2 / 3)]:
         co = theory.coefficients(e, beta, k)
         c1 = (1 - e * e) / 4 + (1 - beta * beta) * (k - 1) / (4 * (k + 1))
@@ -74,7 +74,7 @@ def test_enskog_rate_is_three_quarters_G_sqrtT():
 
 
 def test_haff_law_late_times():
-    """Once R/T has settled, T(t) = T1 / (1 + (t - t1)/t0)^2 (physics.md point 5)."""
+    """Once R/T has settled, T(t) = T1 / (1 + (t - t1)/t0)^2 (docs/model.md, algebraic decay)."""
     e, beta, k, phi = 0.9, 0.0, 0.4, 0.1
     t = np.array([200.0, 2000.0])
     T, _ = theory.temperatures_vs_time(t, e, beta, k, phi, 1.0, 0.5738)

@@ -17,7 +17,7 @@ from ..state import State
 
 
 class CollapseError(RuntimeError):
-    """Inelastic collapse: collisions pile up in finite time (physics.md, TC model)."""
+    """Inelastic collapse: collisions pile up in finite time (docs/model.md, the TC model)."""
 
 
 @ti.kernel
@@ -121,7 +121,7 @@ class Engine(abc.ABC):
         return self._epoch + self.state.velocity_scale * self._now
 
     def _begin_rescale(self) -> tuple[float, np.ndarray]:
-        """The shared half of a rescale (physics.md point 2): f = sqrt(T_ref / T_internal);
+        """The shared half of a rescale (docs/model.md, collisions as the clock): f = sqrt(T_ref / T_internal);
         the physical time so far becomes the new epoch, the internal clock restarts at 0 and
         ``velocity_scale`` grows by f. The engine then sets v <- (v - drift) f, w <- w f and
         re-predicts. Physical time and energies stay exact. Returns (f, drift).

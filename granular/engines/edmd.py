@@ -1,4 +1,4 @@
-"""The exact engine: serial event-driven MD, compiled into Taichi kernels (design.md, edmd).
+"""The exact engine: serial event-driven MD, compiled into Taichi kernels (docs/design.md).
 
 One scheduled event per particle (Smallenburg-style): the earlier of its next cell crossing
 and its earliest predicted collision, kept in a complete binary tree (a tournament over

@@ -1,4 +1,4 @@
-"""The parallel time-stepped engine (design.md, stepped; "The exactness rule for parallel resolution").
+"""The parallel time-stepped engine (docs/design.md, "The exactness rule for parallel resolution").
 
 Time is cut into steps of adaptive length (``step_fraction`` Enskog mean free times). Inside a
 step every sphere keeps its own clock (delayed states, as in edmd) and its earliest candidate

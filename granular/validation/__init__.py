@@ -1,4 +1,4 @@
-"""``granular validate``: the kinetic theory checked against the exact dynamics (issue 5).
+"""``granular validate``: the kinetic theory checked against the exact dynamics.
 
 Sections (each a module with ``jobs(quick)`` and ``report(results, planned, out)``):
 ``figures`` (the paper's Fig. 1 and Fig. 2, the t^-2 law), ``initial_rates`` and ``enskog``

@@ -1,4 +1,4 @@
-"""The paper's Fig. 1 and Fig. 2 reproduced, and the t^-2 law (physics.md, point 5).
+"""The paper's Fig. 1 and Fig. 2 reproduced, and the t^-2 law (docs/model.md, algebraic decay).
 
 Each figure scene is run on several seeds and recorded at log-spaced times in the paper's
 unit tau = G sqrt(T(0)) t; the report draws the ensemble means with standard errors over the

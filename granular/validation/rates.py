@@ -1,5 +1,5 @@
-"""Initial decay rates on a grid of (e, beta) (physics.md point 3) and the Enskog collision
-rate against the packing fraction (physics.md point 1)."""
+"""Initial decay rates on a grid of (e, beta) (docs/model.md, initial rates) and the Enskog collision
+rate against the packing fraction (docs/model.md, collision frequency)."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def rate_report(results: list[dict], planned: int, out: Path) -> tuple[str, str]
     lines += [f"N = {n} at phi = {RATE_PHI}, k = 0.4, T(0) = R(0) = 1, {seeds} seeds per point; the slope at "
               f"s = 0, fitted over the first {RATE_SPAN} collisions per particle (recorded every "
               f"{RATE_EVERY}; the small curvature over that span taken from the theory), in collisions per particle s (free of g(a)) and in time t (with the "
-              "Carnahan-Starling g(a)). Theory: d(T, R)/ds = (4/3) (-A + B, B - C) and physics.md point 3.", "",
+              "Carnahan-Starling g(a)). Theory: d(T, R)/ds = (4/3) (-A + B, B - C) and docs/model.md, initial rates.", "",
               "| e | beta | dT/ds | theory | dR/ds | theory | dT/dt | theory | dR/dt | theory | z (ds: T, R) |",
               "|---|---|---|---|---|---|---|---|---|---|---|", *rows, "",
               f"z = (measured - theory) / standard error; {np.sum(z_abs < 2)} of {len(z_abs)} within 2 sigma, "

@@ -1,5 +1,5 @@
 """The asymptotic ratio R/T on a grid of (e, beta) against the Maxwellian theory
-(physics.md point 4), measured in a dilute box well below the critical size.
+(docs/model.md, asymptotic ratio), measured in a dilute box well below the critical size.
 
 Each run starts at R(0)/T(0) = r (the theory's value) and runs in collisions per particle
 until the slower mode has died out: the ratio relaxes as exp(-|l1 - l2| s), l1, l2 the
@@ -101,7 +101,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
               "density / flow index |", "|---|---|---|---|---|---|---|", *rows, "",
               f"Deviations range from {devs.min() * 100:+.1f} % to {devs.max() * 100:+.1f} % "
               f"(median {np.median(devs) * 100:+.1f} %). The Maxwellian closure ignores velocity-spin "
-              "correlations and non-Gaussian tails; physics.md expects deviations of a few percent.", ""]
+              "correlations and non-Gaussian tails; docs/model.md expects deviations of a few percent.", ""]
     clustered = sum(1 for q in points if not q[4])
     headline = (f"R/T against the Maxwellian r on {len(points)} points of (e, beta): {devs.min() * 100:+.1f} % to "
                 f"{devs.max() * 100:+.1f} % (median {np.median(devs) * 100:+.1f} %)"
