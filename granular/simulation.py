@@ -2,20 +2,27 @@
 
 Order of one pass of :meth:`Simulation.run`:
 
-1. ask every trigger for its next firing, and the run for its stop;
-2. ``engine.advance`` to the earliest of them (in time or in collisions); the engine leaves
-   every sphere synchronised, and rescales velocities itself when the gas has cooled by
-   ``rescale_factor`` (exact, docs/model.md, collisions as the clock);
-3. stop when a ``[run]`` criterion is met (``until_temperature_ratio`` is checked at every
-   observation point, so it is met to within one observation interval);
-4. every observer whose trigger is due observes the synchronised state (all of them at the
-   start and at the stop).
+1. ask the run for its next stop and every trigger for its next firing. Observers that need
+   the spheres' positions (snapshots, frames: ``needs_state``) make the engine stop there;
+   the others (the energy log, the progress bar) only read velocities and spins, so their
+   firings in time are handed to the engine as observation times, read on the way without
+   stopping the dynamics, and their firings in collisions are stops that leave the spheres
+   where they are;
+2. ``engine.advance`` to the earliest stop, returning a reading at each observation time;
+   the engine rescales velocities itself when the gas has cooled by ``rescale_factor`` (exact,
+   docs/model.md, collisions as the clock);
+3. the readings go to the observers due at them, in order;
+4. stop when a ``[run]`` criterion is met (``until_temperature_ratio`` is checked at every
+   stop, so it is met to within one interval of ``[log] every_collisions_per_particle``);
+5. every observer whose trigger is due at the stop observes it, the spheres synchronised
+   first if one of them needs positions (all observers at the start and at the end).
 
 ``wall_seconds`` counts the engine's time only, not the observers'.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time as wallclock
 from dataclasses import dataclass, field
@@ -25,6 +32,9 @@ from .engines.base import Engine
 from .observers.base import Observer
 from .scene import Scene
 from .state import State
+
+# at most this many observation times are handed to the engine at once (the last becomes a stop)
+MAX_READINGS = 256
 
 
 @dataclass
@@ -48,7 +58,7 @@ class Simulation:
         return theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, k)
 
     def observables(self) -> dict:
-        """Physical observables at the current point, computed once per point."""
+        """Physical observables at the current point (a stop or a reading), computed once."""
         if self._observables is None:
             self._observables = self.engine.observables()
         return self._observables
@@ -85,36 +95,71 @@ class Simulation:
             return "until_temperature_ratio"
         return ""
 
-    def _notify(self, force: bool = False) -> None:
-        now, s = self.engine.time, self.engine.collisions_per_particle
+    def _next_stop(self) -> tuple[float, float, list[float]]:
+        """(time, collisions per particle) of the next stop, and the observation times before it."""
+        t_stop, s_stop = self._stop_point()
+        readers = []
         for obs in self.observers:
-            if force or obs.trigger.due(now, s):
-                obs.observe(self)
-                obs.trigger.passed(now, s)
+            t_next, s_next = obs.trigger.pending()
+            s_stop = min(s_stop, s_next)
+            if obs.needs_state:
+                t_stop = min(t_stop, t_next)
+            else:
+                readers.append(obs)
+        s_now = self.engine.collisions_per_particle
+        times: set[float] = set()
+        for obs in readers:  # the readers' coming firings in time, from a copy of each trigger
+            trigger = copy.deepcopy(obs.trigger)
+            for _ in range(MAX_READINGS):
+                t_next = trigger.pending()[0]
+                if not t_next < t_stop:
+                    break
+                times.add(t_next)
+                trigger.passed(t_next, s_now)
+        ordered = sorted(times)[:MAX_READINGS]
+        if len(ordered) == MAX_READINGS:  # more may follow: stop at the last one
+            t_stop = ordered.pop()
+        return t_stop, s_stop, ordered
+
+    def _notify(self, now: float, s: float, force: bool = False, readers_only: bool = False) -> None:
+        """The observers due at (now, s) observe it; positions are published first if one of
+        them needs them (never at a reading, which only the readers see)."""
+        due = [obs for obs in self.observers
+               if (force or obs.trigger.due(now, s)) and not (readers_only and obs.needs_state)]
+        if any(obs.needs_state for obs in due):
+            self.engine.synchronise()
+        for obs in due:
+            obs.observe(self)
+            obs.trigger.passed(now, s)
+
+    def _notify_stop(self, force: bool = False) -> None:
+        self._notify(self.engine.time, self.engine.collisions_per_particle, force=force)
 
     def run(self) -> None:
-        """Run to the scene's stop; observers see t = 0 and the final state too."""
+        """Run to the scene's stop; observers see t = 0 and the final state too. The state is
+        synchronised when this returns."""
         self._observables = None
         self.initial_temperatures = self.engine.temperatures()
-        self._notify(force=True)
+        self._notify_stop(force=True)
         start = wallclock.perf_counter()
         try:
             while True:
-                t_stop, s_stop = self._stop_point()
-                for obs in self.observers:
-                    t_next, s_next = obs.trigger.pending()
-                    t_stop, s_stop = min(t_stop, t_next), min(s_stop, s_next)
+                t_stop, s_stop, times = self._next_stop()
                 until_collisions = math.ceil(s_stop * self.n / 2 - 1e-9) if math.isfinite(s_stop) else math.inf
-                self.engine.advance(until_time=t_stop, until_collisions=until_collisions)
+                readings = self.engine.advance(until_time=t_stop, until_collisions=until_collisions,
+                                               observe_times=times, sync=False)
+                self.wall_seconds += wallclock.perf_counter() - start
+                for reading in readings:
+                    self._observables = reading
+                    self._notify(reading["time"], reading["collisions_per_particle"], readers_only=True)
                 self._observables = None
                 reason = self._finished()
                 if reason:
                     self.stop_reason = reason
-                    self.wall_seconds += wallclock.perf_counter() - start
-                    self._notify(force=True)
+                    self.engine.synchronise()
+                    self._notify_stop(force=True)
                     return
-                self.wall_seconds += wallclock.perf_counter() - start
-                self._notify()
+                self._notify_stop()
                 start = wallclock.perf_counter()
         finally:
             for obs in self.observers:

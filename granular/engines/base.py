@@ -1,13 +1,18 @@
 """The interface every engine offers, and what they share: observables and the rescaling rule.
 
 An engine owns the clock of a :class:`State`. ``advance(until_time, until_collisions)`` runs
-until the first of the two is reached and leaves every particle synchronised at the
-engine's current time, so observers see one consistent configuration.
+until the first of the two is reached. On the way it takes readings of the observables at
+``observe_times`` without stopping the dynamics for them, and at the end it leaves every
+particle synchronised in the state (``sync=True``, the default) or not: observers that need
+only velocities and spins (the energy log) read :meth:`Engine.observables`, which never needs
+the positions, and :meth:`Engine.synchronise` publishes the positions when an observer asks for
+them (snapshots, frames). So observation does not cut the engine's work into pieces.
 """
 
 
 import abc
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import taichi as ti
@@ -61,9 +66,38 @@ class Engine(abc.ABC):
         self.reference_temperature = self.temperatures()[0] or 1.0
 
     # -- the interface -------------------------------------------------------------
+    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf,
+                observe_times: Sequence[float] = (), sync: bool = True) -> list[dict]:
+        """Run until physical time ``until_time`` or ``until_collisions`` collisions in all,
+        whichever comes first, and return the observables (:meth:`observables`) at each of
+        ``observe_times`` (physical, increasing) passed on the way, in order. ``sync`` leaves
+        every sphere published in the state at the end; without it, call :meth:`synchronise`
+        before reading positions.
+
+        This default stops the dynamics at each observation time (exact for an engine whose
+        stops do not change its work, as edmd's); an engine may take its readings without
+        stopping (stepped)."""
+        readings = []
+        for t in observe_times:
+            if not t < until_time:
+                break
+            self._advance(t, until_collisions)
+            if self.collisions >= until_collisions:
+                break
+            readings.append(self.observables())
+        if self.collisions < until_collisions:
+            self._advance(until_time, until_collisions)
+        if sync:
+            self.synchronise()
+        return readings
+
     @abc.abstractmethod
-    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
-        """Run until physical time ``until_time`` or ``until_collisions`` collisions in all."""
+    def _advance(self, until_time: float, until_collisions: float) -> None:
+        """Run to the first of the two stops; the state need not be synchronised after."""
+
+    @abc.abstractmethod
+    def synchronise(self) -> None:
+        """Bring every sphere to the engine's time and publish it into the state."""
 
     @property
     @abc.abstractmethod

@@ -335,6 +335,22 @@ def export(t: ti.f64, kin: vec8a, ev: vec8a, pos: vec3a, vel: vec3a, spin: vec3a
 
 
 @ti.kernel
+def record_sums(kin: vec8a, ev: vec8a) -> ti.types.vector(6, ti.f64):
+    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count] from the records, as
+    base._kinetic_sums from the state; serial, so the same bit for bit in every run."""
+    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
+    ti.loop_config(serialize=True)
+    for i in range(kin.shape[0]):
+        v, w = v_of(kin[i]), w_of(ev[i])
+        x = v.dot(v) + w.dot(w)
+        bad = 0.0
+        if ti.math.isnan(x) or ti.math.isinf(x):
+            bad = 1.0
+        out += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad], dt=ti.f64)
+    return out
+
+
+@ti.kernel
 def predict_all(kin: vec8a, ev: vec8a, head: i32a, tree_time: f64a, tree_id: i32a, box: f64a,
                 leaves: ti.i32):
     """Predict every sphere (in parallel; all clocks equal) and build the tree bottom-up."""
@@ -559,6 +575,7 @@ class EventDrivenEngine(Engine):
         self._predict_all()
         self._run(t_stop=0.0, collision_stop=0, max_events=0)  # compile now, outside timings
         self._export()
+        self._synced = True  # the state holds every sphere at the engine's time
 
     # ------------------------------------------------------------------ helpers
     def _write_box(self) -> None:
@@ -595,7 +612,18 @@ class EventDrivenEngine(Engine):
     def energy_lost(self) -> float:
         return self._energy_lost
 
-    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
+    def kinetic_sums(self) -> np.ndarray:
+        """As Engine.kinetic_sums, read from the records (no synchronisation needed)."""
+        if "kin" not in self.__dict__:  # while the engine is being made
+            return super().kinetic_sums()
+        return np.asarray(record_sums(self.kin, self.ev))
+
+    def synchronise(self) -> None:
+        if not self._synced:
+            self._export()
+            self._synced = True
+
+    def _advance(self, until_time: float, until_collisions: float) -> None:
         st = self.state
         collision_stop = int(min(until_collisions, 2**62))
         t_stop = (until_time - self._epoch) / st.velocity_scale
@@ -611,12 +639,14 @@ class EventDrivenEngine(Engine):
                     self._now = t_stop
                 break
         self._write_box()
-        self._export()
+        self._synced = False
         if self.needs_rescale():
             self._rescale()
 
     def _rescale(self) -> None:
-        """Rescale (see Engine._begin_rescale) and re-predict every sphere."""
+        """Rescale (see Engine._begin_rescale) and re-predict every sphere; the scaling needs
+        every clock at the engine's time, so the spheres are synchronised first."""
+        self.synchronise()
         factor, drift = self._begin_rescale()
         scale_velocities(factor, drift, self.kin, self.ev)
         self._write_box()

@@ -895,6 +895,7 @@ class SteppedEngine(Engine):
         self._dt = self._step_length()
         self._rebuild(self._dt)
         self._check_overlap()
+        self._synced = True
 
     # ------------------------------------------------------------------ helpers
     def _write_par(self) -> None:
@@ -1140,7 +1141,13 @@ class SteppedEngine(Engine):
     def energy_lost(self) -> float:
         return float(self.energy.to_numpy()[0])
 
-    def advance(self, until_time: float = math.inf, until_collisions: float = math.inf) -> None:
+    def synchronise(self) -> None:
+        """Every sphere is at the engine's time after a step; publish the working copies."""
+        if not self._synced:
+            self._exchange(to_state=True)
+            self._synced = True
+
+    def _advance(self, until_time: float, until_collisions: float) -> None:
         st = self.state
         t_stop = (until_time - self._epoch) / st.velocity_scale
         while self.collisions < until_collisions and self._now < t_stop:
@@ -1154,7 +1161,7 @@ class SteppedEngine(Engine):
         self._check_overlap()
         if self.needs_rescale():
             self._rescale()
-        self._exchange(to_state=True)
+        self._synced = False
 
     def _rescale(self) -> None:
         """Rescale (see Engine._begin_rescale), then rebuild the lists and re-predict."""

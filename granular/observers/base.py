@@ -11,9 +11,15 @@ if typing.TYPE_CHECKING:
 
 
 class Observer:
-    """Acts when ``trigger`` fires. ``observe`` sees every particle at ``sim.engine.time``."""
+    """Acts when ``trigger`` fires. ``observe`` sees ``sim.observables()`` at the firing and,
+    when ``needs_state`` is true, every particle synchronised in ``sim.state``.
+
+    An observer with ``needs_state = False`` reads only the observables (velocities and spins:
+    the energy log); its firings in time are then taken by the engine on the way, without
+    stopping the dynamics (see :mod:`granular.simulation`)."""
 
     trigger: Trigger
+    needs_state: bool = True
 
     def observe(self, sim: "Simulation") -> None:
         raise NotImplementedError

@@ -75,6 +75,8 @@ class EnergyLog(Observer):
     :class:`H5MDFile` (whose ``/parameters`` are already written; ``extra_parameters`` are then
     added to it)."""
 
+    needs_state = False  # velocities and spins only
+
     def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger,
                  extra_parameters: dict | None = None):
         self.scene = scene

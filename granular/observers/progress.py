@@ -14,6 +14,8 @@ from .base import Observer
 class Progress(Observer):
     """Progress towards the first of the scene's stop criteria that will be met."""
 
+    needs_state = False  # velocities and spins only
+
     def __init__(self, scene, trigger):
         self.trigger = trigger
         self.scene = scene

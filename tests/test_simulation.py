@@ -1,0 +1,72 @@
+"""The simulation loop: readings taken on the way equal synchronised stops at the same times,
+and observers that need positions see the spheres synchronised."""
+
+import numpy as np
+import pytest
+
+from granular.observers.base import Observer
+from granular.run import build_simulation, log_trigger
+
+from conftest import make_scene
+
+
+class Reader(Observer):
+    """Records the observables at the energy log's schedule; ``needs_state`` as asked."""
+
+    def __init__(self, trigger, needs_state: bool):
+        self.trigger = trigger
+        self.needs_state = needs_state
+        self.rows: list[dict] = []
+
+    def observe(self, sim) -> None:
+        self.rows.append(dict(sim.observables()))
+
+
+@pytest.mark.parametrize("kind", ["edmd", "stepped"])
+def test_readings_equal_synchronised_stops(kind):
+    """The same run observed at the log's times by a reader (no stop of the dynamics for it) and
+    by an observer that makes the engine stop and synchronise there: the same points, the same
+    collisions, and T, R and the energy account equal to round-off (a synchronisation rebases
+    the delayed positions, so later collision times may differ in the last bits)."""
+    rows = {}
+    for needs_state in (False, True):
+        scene = make_scene(n=500, phi=0.2, e=0.85, beta=0.3, overrides=[f"engine.kind={kind}"],
+                           until="until_collisions_per_particle = 4.0")
+        sim = build_simulation(scene, out_dir=None)
+        reader = Reader(log_trigger(scene), needs_state)
+        sim.observers.append(reader)
+        sim.run()
+        rows[needs_state] = reader.rows
+    free, stopped = rows[False], rows[True]
+    assert len(free) == len(stopped) > 20
+    for a, b in zip(free, stopped):
+        assert a["time"] == pytest.approx(b["time"], rel=1e-12)
+        assert a["collisions"] == b["collisions"]
+        for key in ("temperature_translational", "temperature_rotational", "energy_lost"):
+            assert a[key] == pytest.approx(b[key], rel=1e-9), key
+        np.testing.assert_allclose(a["total_momentum"], b["total_momentum"], atol=1e-12)
+
+
+def test_state_observers_see_synchronised_spheres():
+    """An observer that needs the state sees every clock at the engine's time and the positions
+    the engine has then."""
+    scene = make_scene(n=300, phi=0.1, until="until_collisions_per_particle = 3.0")
+    sim = build_simulation(scene, out_dir=None)
+
+    class Checker(Observer):
+        needs_state = True
+
+        def __init__(self, trigger):
+            self.trigger = trigger
+            self.seen = 0
+
+        def observe(self, sim) -> None:
+            clock = sim.state.clock.to_numpy()
+            internal = (sim.engine.time - sim.state.time_offset) / sim.state.velocity_scale
+            assert np.allclose(clock, internal, rtol=0, atol=1e-12 * max(1.0, abs(internal)))
+            self.seen += 1
+
+    checker = Checker(log_trigger(scene))
+    sim.observers.append(checker)
+    sim.run()
+    assert checker.seen > 10
