@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from . import theory
-from .initial import lattice_cells
+from .lattice import lattice_cells
 from .render.settings import RenderSettings
 from .schema import SceneError, param, parse_section
 

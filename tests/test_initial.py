@@ -4,7 +4,8 @@ reproducible from the seed."""
 import numpy as np
 import pytest
 
-from granular.initial import lattice_positions, make_initial_state, maxwellian
+from granular.initial import make_initial_state, maxwellian
+from granular.lattice import lattice_positions
 from granular.theory import box_length
 
 from conftest import make_scene

@@ -1,5 +1,27 @@
-"""Engines advance a :class:`granular.state.State` in time; both share one interface (base.Engine)."""
+"""Engines advance a :class:`granular.state.State` in time; all share one interface
+(:class:`base.Engine`). :func:`make_engine` builds the one a scene names, importing only that
+engine's kernels."""
 
-from .base import Engine, CollapseError, make_engine
+from ..collision import RuleFlags
+from ..state import State
+from .base import CollapseError, Engine
 
-__all__ = ["Engine", "CollapseError", "make_engine"]
+__all__ = ["Engine", "CollapseError", "make_engine", "ENGINE_KINDS"]
+
+ENGINE_KINDS = ("edmd", "stepped")
+
+
+def make_engine(kind: str, state: State, scene, **options) -> Engine:
+    """Build the engine a scene names (imports only that engine's kernels)."""
+    c = scene.collision
+    rule = RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None)
+    common = dict(state=state, rule=rule, normal_restitution=c.normal_restitution,
+                  tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
+                  rescale_factor=scene.engine.rescale_factor)
+    if kind == "edmd":
+        from .edmd import EventDrivenEngine
+        return EventDrivenEngine(**common, **options)
+    if kind == "stepped":
+        from .stepped import SteppedEngine
+        return SteppedEngine(**common, settings=scene.engine, **options)
+    raise ValueError(f"unknown engine kind {kind!r}")

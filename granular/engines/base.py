@@ -178,19 +178,3 @@ class Engine(abc.ABC):
         """True when the internal temperature fell below reference / rescale_factor."""
         t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
         return t_internal < self.reference_temperature / self.rescale_factor
-
-
-def make_engine(kind: str, state: State, scene, **options) -> Engine:
-    """Build the engine a scene names (imports only that engine's kernels)."""
-    c = scene.collision
-    rule = RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None)
-    common = dict(state=state, rule=rule, normal_restitution=c.normal_restitution,
-                  tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
-                  rescale_factor=scene.engine.rescale_factor)
-    if kind == "edmd":
-        from .edmd import EventDrivenEngine
-        return EventDrivenEngine(**common, **options)
-    if kind == "stepped":
-        from .stepped import SteppedEngine
-        return SteppedEngine(**common, settings=scene.engine, **options)
-    raise ValueError(f"unknown engine kind {kind!r}")
