@@ -16,9 +16,100 @@ from collections.abc import Sequence
 
 import numpy as np
 import taichi as ti
+from taichi.lang._ndarray import Ndarray
 
 from ..collision import RuleFlags
 from ..state import State
+
+
+PLAIN = (bool, int, float, str, type(None))
+TI_DTYPES = {np.dtype(np.float64): ti.f64, np.dtype(np.float32): ti.f32,
+             np.dtype(np.int32): ti.i32, np.dtype(np.int64): ti.i64}
+
+
+def plain(value) -> bool:
+    """Is ``value`` plain data (numbers, strings, None, and lists, tuples and str-keyed dicts of
+    them), which a checkpoint stores as it is?"""
+    if isinstance(value, PLAIN + (np.number, np.bool_)):
+        return True
+    if isinstance(value, list | tuple):
+        return all(plain(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and plain(v) for k, v in value.items())
+    return False
+
+
+def plain_copy(value):
+    """``value`` with NumPy scalars turned into Python ones (lists, tuples and dicts copied)."""
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, list | tuple):
+        return type(value)(plain_copy(v) for v in value)
+    if isinstance(value, dict):
+        return {k: plain_copy(v) for k, v in value.items()}
+    return value
+
+
+def new_ndarray(values: np.ndarray, vector: int) -> Ndarray:
+    """A Taichi ndarray holding ``values`` (vectors of ``vector`` components along the last axis,
+    or scalars for 0)."""
+    dtype = TI_DTYPES[values.dtype]
+    if vector:
+        a = ti.Vector.ndarray(vector, dtype, shape=values.shape[:-1])
+    else:
+        a = ti.ndarray(dtype, shape=values.shape)
+    a.from_numpy(np.ascontiguousarray(values))
+    return a
+
+
+def array_parts(owner, skip: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, int], dict]:
+    """Every Taichi array among ``owner``'s attributes (and in its dicts of arrays, as
+    ``name/key``) as NumPy arrays, their vector widths (0 for scalars), and every plain value."""
+    arrays, widths, values = {}, {}, {}
+    for name, x in vars(owner).items():
+        if name in skip:
+            continue
+        if isinstance(x, Ndarray):
+            arrays[name], widths[name] = x.to_numpy(), getattr(x, "n", 0)
+        elif isinstance(x, dict) and x and all(isinstance(v, Ndarray) for v in x.values()):
+            values[name] = {}  # the dict, filled again from its arrays
+            for key, v in x.items():
+                arrays[f"{name}/{key}"], widths[f"{name}/{key}"] = v.to_numpy(), getattr(v, "n", 0)
+        elif plain(x):
+            values[name] = plain_copy(x)
+    return arrays, widths, values
+
+
+def restore_parts(owner, arrays: dict[str, np.ndarray], widths: dict[str, int], values: dict) -> None:
+    """The inverse of :func:`array_parts`: plain values set, arrays copied into the owner's
+    arrays of the same shape and type (so that arrays shared with others stay shared), new
+    arrays made where there is none or its shape differs."""
+    for name, value in values.items():
+        if not (isinstance(value, dict) and not value and isinstance(getattr(owner, name, None), dict)):
+            setattr(owner, name, plain_copy(value))
+    for key, data in arrays.items():
+        name, _, item = key.partition("/")
+        if item:
+            box = getattr(owner, name, None)
+            if not isinstance(box, dict):
+                box = {}
+                setattr(owner, name, box)
+            current = box.get(item)
+        else:
+            box, current = None, getattr(owner, name, None)
+        if (isinstance(current, Ndarray) and tuple(current.to_numpy().shape) == data.shape
+                and TI_DTYPES[data.dtype] == current.dtype):
+            current.from_numpy(np.ascontiguousarray(data))
+        else:
+            made = new_ndarray(data, widths[key])
+            if box is not None:
+                box[item] = made
+            else:
+                setattr(owner, name, made)
 
 
 class CollapseError(RuntimeError):
@@ -107,6 +198,33 @@ class Engine(abc.ABC):
     def counters(self) -> dict:
         """Engine-specific counters for the log and the summary."""
         return {}
+
+    # -- checkpoints -----------------------------------------------------------------
+    # Attributes that a checkpoint leaves out: rebuilt from the scene when an engine is made,
+    # or scratch space whose contents no later step reads. Everything else that is a Taichi
+    # array (or a dict of them) or plain data is saved, so an engine keeps its whole future in
+    # such attributes.
+    checkpoint_skip: tuple[str, ...] = ("state",)
+
+    def checkpoint_state(self) -> tuple[dict[str, np.ndarray], dict[str, int], dict]:
+        """What the engine's future depends on, read without changing anything: (arrays, their
+        vector widths, plain values), the state's under ``state.`` (see :func:`array_parts`)."""
+        arrays, widths, values = array_parts(self, self.checkpoint_skip)
+        s_arrays, s_widths, s_values = array_parts(self.state)
+        arrays.update({f"state.{k}": v for k, v in s_arrays.items()})
+        widths.update({f"state.{k}": v for k, v in s_widths.items()})
+        values["state."] = s_values
+        return arrays, widths, values
+
+    def restore_state(self, arrays: dict[str, np.ndarray], widths: dict[str, int], values: dict) -> None:
+        """Continue exactly from a :meth:`checkpoint_state` of an engine made from the same scene."""
+        values = dict(values)
+        s_values = values.pop("state.", {})
+        mine = {k: v for k, v in arrays.items() if not k.startswith("state.")}
+        theirs = {k[len("state."):]: v for k, v in arrays.items() if k.startswith("state.")}
+        restore_parts(self.state, theirs, {k[len("state."):]: w for k, w in widths.items()
+                                           if k.startswith("state.")}, s_values)
+        restore_parts(self, mine, widths, values)
 
     # -- shared --------------------------------------------------------------------
     @property
