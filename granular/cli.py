@@ -1,13 +1,15 @@
-"""The ``granular`` command: ``run`` a scene, ``render`` snapshots again, ``stress`` the engine,
-``validate`` the physics, ``bench`` its speed.
+"""The ``granular`` command: ``run`` a scene, ``resume`` a run, ``render`` snapshots again,
+``stress`` the engine, ``validate`` the physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
-written), 1 on a failure during the run.
+written), 1 on a failure during the run, 128 + the signal's number when SIGINT (130) or
+SIGTERM (143) stopped a run after writing a checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -16,7 +18,7 @@ from . import __version__
 
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="run a scene (default: the paper's Fig. 1 in a small box)",
-                       description="Run a scene and write log.h5, energy.png and summary.json.")
+                       description="Run a scene and write log.h5, energy.png, summary.json and checkpoints.")
     p.add_argument("scene", nargs="?", default=None,
                    help="a scene file, or the name of a shipped scene (default: 'default')")
     p.add_argument("--engine", choices=("edmd", "stepped"), help="override [engine] kind")
@@ -24,12 +26,81 @@ def _add_run(sub) -> None:
     p.add_argument("--out", type=Path, help="output folder (default: renders/<scene>/)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one scene value (repeatable)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="remove the outputs of an earlier run in the output folder first")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary on the terminal")
 
 
+def _add_resume(sub) -> None:
+    p = sub.add_parser("resume", help="go on with a run from its last checkpoint",
+                       description="Go on with the run in DIR from its last good checkpoint, to its scene's "
+                                   "stop or to a later one; the log, snapshots and movie go on where the "
+                                   "checkpoint left them.")
+    p.add_argument("folder", type=Path, metavar="DIR", help="the run's output folder")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="run.KEY=VALUE",
+                   help="a later stop (only [run] keys; repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary on the terminal")
+
+
+def _error(message: str) -> None:
+    print(f"granular: error: {message}", file=sys.stderr)
+
+
+def _stop_on_signals():
+    """SIGINT and SIGTERM ask the run to stop at its next stop with a checkpoint (a second one
+    stops it at once); returns the request the run watches."""
+    import signal
+
+    from .simulation import StopRequest
+
+    request = StopRequest()
+
+    def handler(signum, frame):
+        if request.signal is not None:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        request.signal = signum
+        print(f"granular: {signal.Signals(signum).name}: stopping at the next stop with a checkpoint "
+              f"(send it again to stop at once)", file=sys.stderr)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, handler)
+    return request
+
+
+def _guarded(job) -> int:
+    """Run ``job()`` (a run or a resume) and turn its failures into one line and an exit status:
+    2 bad input (nothing written), 1 a failure during the run, 128 + signal when stopped by
+    one (after a checkpoint)."""
+    from .checkpoint import CheckpointError
+    from .engines import CollapseError
+    from .outputs import OutputsExist
+    from .run import NoDevice, RunFailed
+    from .scene import SceneError
+    from .simulation import Interrupted
+
+    try:
+        job()
+    except (SceneError, OutputsExist, NoDevice, CheckpointError) as err:
+        _error(str(err))
+        return 2
+    except RunFailed as err:
+        _error(str(err))
+        return 1
+    except CollapseError as err:
+        print(f"granular: run stopped: {err}", file=sys.stderr)
+        return 1
+    except Interrupted as err:
+        where = f"checkpoint written to {err.checkpoint}" if err.checkpoint else "no checkpoint (no output folder)"
+        folder = f"; go on with `granular resume {err.checkpoint.parent}`" if err.checkpoint else ""
+        print(f"granular: stopped by signal {err.signal}; {where}{folder}", file=sys.stderr)
+        return 128 + err.signal
+    return 0
+
+
 def _run(args) -> int:
-    from .engines.base import CollapseError
-    from .run import RENDERS, NoDevice, run_scene
+    from .run import RENDERS, run_scene
     from .scene import SceneError, load_scene
 
     overrides = list(args.overrides)
@@ -40,21 +111,27 @@ def _run(args) -> int:
     try:
         scene = load_scene(args.scene, overrides)
     except SceneError as err:
-        print(f"granular: error: {err}", file=sys.stderr)
+        _error(str(err))
         return 2
     out = args.out if args.out is not None else RENDERS / scene.name
-    try:
-        run_scene(scene, out, progress=not args.quiet, quiet=args.quiet)
-    except NoDevice as err:
-        print(f"granular: error: {err}", file=sys.stderr)
-        return 2
-    except CollapseError as err:
-        print(f"granular: run stopped: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("granular: interrupted; the log keeps what was written", file=sys.stderr)
-        return 1
-    return 0
+    stop = _stop_on_signals()
+    return _guarded(lambda: run_scene(scene, out, progress=not args.quiet, quiet=args.quiet,
+                                      overwrite=args.overwrite, stop=stop))
+
+
+def _resume(args) -> int:
+    from .run import resume_run
+
+    stop = _stop_on_signals()
+
+    def job():
+        summary = resume_run(args.folder, args.overrides, progress=not args.quiet, quiet=args.quiet,
+                             warn=lambda line: print(f"granular: {line}", file=sys.stderr), stop=stop)
+        if summary is None:
+            print(f"granular: the run in {args.folder} is complete at its stop; give a later one with "
+                  f"--set run.KEY=VALUE", file=sys.stderr)
+
+    return _guarded(job)
 
 
 def _add_stress(sub) -> None:
@@ -161,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
+    _add_resume(sub)
     _add_stress(sub)
     _add_validate(sub)
     _add_bench(sub)
@@ -170,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "run":
         return _run(args)
+    if args.command == "resume":
+        return _resume(args)
     if args.command == "render":
         return rerender.run(args)
     if args.command == "stress":

@@ -1,9 +1,12 @@
-"""``granular run``: a scene in, a log, a plot and a summary out.
+"""``granular run`` and ``granular resume``: a scene in, a log, a plot and a summary out.
 
-Nothing is written before the scene has been checked; outputs go to ``renders/<scene>/``
-unless ``--out`` says otherwise: ``log.h5`` (H5MD energy log), ``energy.png``,
-``summary.json``, ``snapshots.h5md`` for scenes with ``[snapshots]`` (H5MD particles, which
-MDAnalysis reads), and the movie and stills for scenes with ``[render]``.
+Nothing is written before the scene has been checked, and nothing into a folder that holds a
+run's outputs unless asked (``overwrite``). Outputs go to ``renders/<scene>/`` unless ``--out``
+says otherwise: ``log.h5`` (H5MD energy log), ``energy.png``, ``summary.json``,
+``snapshots.h5md`` for scenes with ``[snapshots]`` (H5MD particles, which MDAnalysis reads),
+the movie and stills for scenes with ``[render]``, and the checkpoints (``checkpoint.ckpt``
+and the one before, ``checkpoint.prev.ckpt``) that :func:`resume_run` goes on from
+(docs/checkpoints.md).
 """
 
 from __future__ import annotations
@@ -12,11 +15,18 @@ import json
 import math
 import platform
 import sys
+import typing
 from pathlib import Path
 
 from . import __version__, theory
-from .scene import Scene
+from .checkpoint import Checkpoint, CheckpointError, load_latest
+from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, run_outputs, write_fault,
+                      write_text_safely)
+from .scene import Scene, SceneError, load_scene_text
 from .triggers import AnyOf, EveryCollisions, LogSpacedTime
+
+if typing.TYPE_CHECKING:
+    from .simulation import StopRequest
 
 RENDERS = Path("renders")
 
@@ -59,24 +69,42 @@ def log_trigger(scene: Scene) -> AnyOf:
                   EveryCollisions(lg.every_collisions_per_particle)))
 
 
-def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False):
-    """State, engine and observers for a scene (Taichi must be initialised)."""
+def state_from_checkpoint(ck: Checkpoint, scene: Scene):
+    """A state shaped as the checkpoint's (its values are put back by Engine.restore_state)."""
+    from .state import State
+
+    a = ck.arrays
+    return State.from_numpy(a["state.position"], a["state.velocity"], a["state.spin"],
+                            scene.system.box_length, scene.system.inertia_factor,
+                            orientation="state.orientation" in a)
+
+
+def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
+                     resume: Checkpoint | None = None):
+    """State, engine and observers for a scene (Taichi must be initialised), with checkpoints
+    into ``out_dir``; ``resume`` takes up a checkpoint of the same scene instead of a fresh start
+    (the outputs in ``out_dir`` are then appended to, cut back to the checkpoint first)."""
     from .engines import make_engine
     from .initial import make_initial_state, melt_collisions
     from .observers.progress import Progress
-    from .simulation import Simulation
+    from .simulation import CheckpointSchedule, Simulation
 
     orientation = bool(scene.render is not None and scene.render.orientation_marker)
-    state = make_initial_state(scene, orientation=orientation)
+    if resume is None:
+        state = make_initial_state(scene, orientation=orientation)
+    else:
+        state = state_from_checkpoint(resume, scene)
     engine = make_engine(scene.engine.kind, state, scene)
     observers = []
+    again = resume is not None
     if out_dir is not None:
         from .observers.energy_log import EnergyLog
 
         extra = {"taichi_arch": scene.engine.arch, "python": platform.python_version(),
                  "machine": platform.machine(), "processor": platform.processor() or "unknown",
                  "melt_collisions_per_particle": melt_collisions(scene)}
-        observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra))
+        observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra,
+                                   resume=again))
         if scene.snapshots is not None:
             from .observers.snapshots import Snapshots
 
@@ -87,14 +115,23 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False)
             if sn.points_per_decade is not None:
                 parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), sn.points_per_decade))
             # a file of its own: MDAnalysis reads /observables by snapshot frame number
-            observers.append(Snapshots(out_dir / "snapshots.h5md", scene, AnyOf(tuple(parts)), scene.system.n))
+            observers.append(Snapshots(out_dir / "snapshots.h5md", scene, AnyOf(tuple(parts)), scene.system.n,
+                                       resume=again))
         if scene.render is not None:
             from .render.observer import make_render_observers
 
             observers.extend(make_render_observers(scene, out_dir))
     if progress:
         observers.append(Progress(scene, log_trigger(scene)))
-    return Simulation(scene=scene, state=state, engine=engine, observers=observers)
+    sim = Simulation(scene=scene, state=state, engine=engine, observers=observers)
+    if out_dir is not None:
+        ck = scene.checkpoint
+        every = ck.every_collisions_per_particle
+        sim.checkpoints = CheckpointSchedule(Path(out_dir), ck.every_seconds,
+                                             EveryCollisions(every) if every is not None else None)
+    if resume is not None:
+        sim.restore(resume)
+    return sim
 
 
 def summary_of(sim) -> dict:
@@ -150,20 +187,146 @@ def print_summary(summary: dict, stream=sys.stdout) -> None:
     print("\n".join(lines), file=stream)
 
 
-def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet: bool = False) -> dict:
-    """Run a checked scene; write log.h5, energy.png and summary.json into ``out_dir``."""
-    init_taichi(scene.engine.arch)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    sim = build_simulation(scene, out_dir, progress=progress)
-    sim.run()
+class RunFailed(RuntimeError):
+    """A run that could not go on (a write fault); the message is one line for the user."""
+
+
+def _finish(sim, out_dir: Path | None, quiet: bool) -> dict:
+    """summary.json and energy.png (written whole or not at all), and the summary printed."""
     summary = summary_of(sim)
     if out_dir is not None:
         from .observers.energy_log import read_energy_log
         from .plots import energy_figure
 
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        energy_figure(scene, read_energy_log(out_dir / "log.h5"), out_dir / "energy.png")
+        write_text_safely(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+        energy_figure(sim.scene, read_energy_log(out_dir / "log.h5"), out_dir / "energy.png")
     if not quiet:
         print_summary(summary)
     return summary
+
+
+def _run_guarded(sim, out_dir: Path | None, quiet: bool) -> dict:
+    """Run and finish; a write fault becomes RunFailed with a line saying what is kept."""
+    try:
+        sim.run()
+        return _finish(sim, out_dir, quiet)
+    except Exception as err:
+        fault = write_fault(err)
+        if fault is None or out_dir is None:
+            raise
+        kept = latest_checkpoint_note(out_dir)
+        raise RunFailed(f"{fault} while writing into {out_dir}; the log up to the failure and {kept} "
+                        f"are intact; make room and go on with `granular resume {out_dir}`") from err
+    finally:
+        if sim.reserve is not None:
+            sim.reserve.release()
+
+
+def latest_checkpoint_note(out_dir: Path) -> str:
+    """'the checkpoint at t = ..., s = ...' of the newest good checkpoint, or 'no checkpoint'."""
+    try:
+        ck = load_latest(out_dir, __version__)
+    except CheckpointError:
+        ck = None
+    if ck is None:
+        return "no checkpoint (there was none yet)"
+    h = ck.header
+    return f"the checkpoint at t = {h['time']:.6g} ({h['collisions_per_particle']:.4g} collisions per particle)"
+
+
+def _open_folder(out_dir: Path) -> SpaceReserve:
+    """Make the output folder and hold its space reserve; a folder that cannot be written is a
+    RunFailed before anything else is written."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        return SpaceReserve(out_dir)
+    except OSError as err:
+        raise RunFailed(f"cannot write into {out_dir}: {FAULT_ERRNOS.get(err.errno, err.strerror)}") from err
+
+
+def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet: bool = False,
+              overwrite: bool = False, stop: "StopRequest | None" = None) -> dict:
+    """Run a checked scene; write log.h5, energy.png, summary.json and checkpoints into
+    ``out_dir``. A folder that holds a run's outputs is refused (:class:`OutputsExist`) unless
+    ``overwrite``, which removes them first. ``stop``, set by a signal handler, ends the run at
+    its next stop with a checkpoint (simulation.Interrupted)."""
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        if overwrite:
+            clear_outputs(out_dir)
+        else:
+            refuse_existing(out_dir)
+    init_taichi(scene.engine.arch)
+    reserve = _open_folder(out_dir) if out_dir is not None else None
+    try:
+        sim = build_simulation(scene, out_dir, progress=progress)
+    except Exception as err:
+        if reserve is not None:
+            reserve.release()
+        if out_dir is not None and write_fault(err):
+            raise RunFailed(f"cannot write into {out_dir}: {write_fault(err)}") from err
+        raise
+    sim.reserve = reserve
+    if stop is not None:
+        sim.stop_request = stop
+    return _run_guarded(sim, out_dir, quiet)
+
+
+RESUMABLE_SECTION = "run"
+
+
+def _same_scene(a: Scene, b: Scene) -> bool:
+    """The same run: every resolved value but the stop ([run]) and the checkpoint cadence."""
+    skip = (RESUMABLE_SECTION, "checkpoint", "name", "description")
+    ra, rb = a.resolved(), b.resolved()
+    return all(ra[k] == rb[k] for k in ra if k not in skip)
+
+
+def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = False,
+               quiet: bool = False, warn=None, stop: "StopRequest | None" = None) -> dict | None:
+    """Go on with the run in ``out_dir`` from its last good checkpoint, to its scene's stop or to
+    a later one given as ``run.KEY=VALUE`` overrides; returns the summary, or None when the run
+    is already complete at that stop (nothing is written then).
+
+    Refused (SceneError): an override outside [run]. Refused (CheckpointError): a folder without
+    a usable checkpoint, a checkpoint of another program version, or one whose scene is not the
+    one in the folder's log."""
+    out_dir = Path(out_dir)
+    for item in run_overrides:
+        section = item.split("=", 1)[0].split(".", 1)[0].strip()
+        if section != RESUMABLE_SECTION:
+            raise SceneError(f"--set {item!r}: granular resume changes only the stop ({RESUMABLE_SECTION}.KEY=VALUE)")
+    ck = load_latest(out_dir, __version__, warn=warn)
+    log = out_dir / "log.h5"
+    if ck is None:
+        if not log.exists():
+            raise CheckpointError(f"{out_dir} holds no checkpoint to go on from, and no run's log")
+        # killed before its first checkpoint: the start is made again from the scene, bit for bit
+        from .observers.energy_log import read_parameters
+
+        try:
+            toml, overrides, name = read_parameters(log)
+        except (OSError, KeyError) as err:
+            raise CheckpointError(f"{out_dir} holds no checkpoint, and its log cannot be read to start "
+                                  f"again ({err}); start afresh with granular run --overwrite") from None
+        scene = load_scene_text(toml, name, [*overrides, *run_overrides])
+        if warn is not None:
+            warn(f"{out_dir} holds no checkpoint yet: the run starts again from its beginning")
+        return run_scene(scene, out_dir, progress=progress, quiet=quiet, overwrite=True, stop=stop)
+    h = ck.header
+    scene = load_scene_text(h["scene_toml"], h["scene_name"], [*h["overrides"], *run_overrides])
+    if log.exists():
+        from .observers.energy_log import read_parameters
+
+        toml, overrides, name = read_parameters(log)
+        if not _same_scene(scene, load_scene_text(toml, name, overrides)):
+            raise CheckpointError(f"{ck.path}: its scene is not the one of {log}; it belongs to another run")
+    init_taichi(scene.engine.arch)
+    sim = build_simulation(scene, out_dir, progress=progress, resume=ck)
+    if sim._finished():
+        sim._close_observers(failed=False)
+        return None
+    sim.reserve = _open_folder(out_dir)
+    if stop is not None:
+        sim.stop_request = stop
+    return _run_guarded(sim, out_dir, quiet)

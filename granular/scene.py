@@ -111,6 +111,16 @@ class Snapshots:
     points_per_decade: int | None = param(None, lo=1, hi=1000, doc="log-spaced in time")
 
 
+@dataclass(frozen=True)
+class Checkpoint:
+    """When a run writes a checkpoint to go on from (docs/checkpoints.md); one is always written
+    at the end of a run."""
+
+    every_seconds: float = param(600.0, lo=0.0, lo_open=True, doc="wall-clock seconds between checkpoints")
+    every_collisions_per_particle: float | None = param(
+        None, lo=0.0, lo_open=True, doc="also every so many collisions per particle")
+
+
 SECTIONS: dict[str, type] = {
     "system": System,
     "collision": Collision,
@@ -118,6 +128,7 @@ SECTIONS: dict[str, type] = {
     "engine": Engine,
     "run": Run,
     "log": Log,
+    "checkpoint": Checkpoint,
 }
 
 OPTIONAL_SECTIONS: dict[str, type] = {
@@ -139,6 +150,7 @@ class Scene:
     engine: Engine
     run: Run
     log: Log
+    checkpoint: Checkpoint
     snapshots: Snapshots | None
     source: str
     overrides: tuple[str, ...] = ()

@@ -15,7 +15,12 @@ Order of one pass of :meth:`Simulation.run`:
 4. stop when a ``[run]`` criterion is met (``until_temperature_ratio`` is checked at every
    stop, so it is met to within one interval of ``[log] every_collisions_per_particle``);
 5. every observer whose trigger is due at the stop observes it, the spheres synchronised
-   first if one of them needs positions (all observers at the start and at the end).
+   first if one of them needs positions (all observers at the start and at the end);
+6. a checkpoint is written if one is due (``[checkpoint]``: every so many wall-clock seconds,
+   or collisions per particle, and always at the end), or if a signal asked the run to stop
+   (:class:`Interrupted` is raised after it). A checkpoint reads the engine without changing
+   it, so a run resumed from one (:meth:`Simulation.restore`) goes on bit for bit as the run
+   that wrote it would have (docs/checkpoints.md).
 
 ``wall_seconds`` counts the engine's time only, not the observers'.
 """
@@ -23,18 +28,57 @@ Order of one pass of :meth:`Simulation.run`:
 from __future__ import annotations
 
 import copy
+import datetime
 import math
 import time as wallclock
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from . import theory
+from . import __version__, theory
+from .checkpoint import Checkpoint, CheckpointError, write_checkpoint
 from .engines.base import Engine
 from .observers.base import Observer
+from .outputs import SpaceReserve, write_fault
 from .scene import Scene
 from .state import State
+from .triggers import EveryCollisions, restore_trigger, trigger_state
 
 # at most this many observation times are handed to the engine at once (the last becomes a stop)
 MAX_READINGS = 256
+
+
+class Interrupted(Exception):
+    """A signal stopped the run; a checkpoint was written first (``signal`` is its number)."""
+
+    def __init__(self, signal: int, checkpoint: Path | None):
+        super().__init__(f"interrupted by signal {signal}")
+        self.signal = signal
+        self.checkpoint = checkpoint
+
+
+@dataclass
+class StopRequest:
+    """Set (to a signal's number, by a signal handler) to make a run write a checkpoint at its
+    next stop and raise :class:`Interrupted`."""
+
+    signal: int | None = None
+
+
+@dataclass
+class CheckpointSchedule:
+    """Where and when checkpoints are written: every ``every_seconds`` of wall-clock time (taken
+    at the first stop after that; it adds no stop), and at every firing of ``trigger`` (in
+    collisions per particle, which does add stops)."""
+
+    folder: Path
+    every_seconds: float
+    trigger: EveryCollisions | None = None
+    last: float = field(default_factory=wallclock.monotonic)
+
+    def due(self, s: float) -> bool:
+        if self.trigger is not None and self.trigger.due(0.0, s):
+            return True
+        return wallclock.monotonic() - self.last >= self.every_seconds
 
 
 @dataclass
@@ -46,6 +90,10 @@ class Simulation:
     wall_seconds: float = 0.0
     stop_reason: str = ""
     initial_temperatures: tuple[float, float] = (math.nan, math.nan)
+    checkpoints: CheckpointSchedule | None = None
+    resumed: bool = False  # restored from a checkpoint: the start is not observed again
+    stop_request: StopRequest = field(default_factory=StopRequest)
+    reserve: "SpaceReserve | None" = None  # given back when a write fails (outputs.SpaceReserve)
     _observables: dict | None = None
 
     @property
@@ -98,6 +146,8 @@ class Simulation:
     def _next_stop(self) -> tuple[float, float, list[float]]:
         """(time, collisions per particle) of the next stop, and the observation times before it."""
         t_stop, s_stop = self._stop_point()
+        if self.checkpoints is not None and self.checkpoints.trigger is not None:
+            s_stop = min(s_stop, self.checkpoints.trigger.pending()[1])
         readers = []
         for obs in self.observers:
             t_next, s_next = obs.trigger.pending()
@@ -106,7 +156,7 @@ class Simulation:
                 t_stop = min(t_stop, t_next)
             else:
                 readers.append(obs)
-        s_now = self.engine.collisions_per_particle
+        now, s_now = self.engine.time, self.engine.collisions_per_particle
         times: set[float] = set()
         for obs in readers:  # the readers' coming firings in time, from a copy of each trigger
             trigger = copy.deepcopy(obs.trigger)
@@ -114,7 +164,8 @@ class Simulation:
                 t_next = trigger.pending()[0]
                 if not t_next < t_stop:
                     break
-                times.add(t_next)
+                if t_next > now:
+                    times.add(t_next)
                 trigger.passed(t_next, s_now)
         ordered = sorted(times)[:MAX_READINGS]
         if len(ordered) == MAX_READINGS:  # more may follow: stop at the last one
@@ -135,14 +186,77 @@ class Simulation:
     def _notify_stop(self, force: bool = False) -> None:
         self._notify(self.engine.time, self.engine.collisions_per_particle, force=force)
 
+    # -- checkpoints ---------------------------------------------------------------------
+    def checkpoint(self) -> Path:
+        """Write a checkpoint now (see the module docstring); returns its path."""
+        if self.checkpoints is None:
+            raise ValueError("this simulation has no output folder to write checkpoints to")
+        arrays, widths, engine_values = self.engine.checkpoint_state()
+        schedule = self.checkpoints
+        values = {
+            "engine": engine_values,
+            "simulation": {"wall_seconds": self.wall_seconds, "stop_reason": self.stop_reason,
+                           "initial_temperatures": list(self.initial_temperatures)},
+            "observers": [obs.checkpoint() for obs in self.observers if obs.checkpointed],
+            "schedule": trigger_state(schedule.trigger) if schedule.trigger is not None else None,
+        }
+        header = {"version": __version__, "scene_name": self.scene.name, "scene_toml": self.scene.source,
+                  "overrides": list(self.scene.overrides), "engine": self.engine.name,
+                  "time": self.engine.time, "collisions": self.engine.collisions,
+                  "collisions_per_particle": self.engine.collisions_per_particle,
+                  "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                  "values": values}
+        path = write_checkpoint(schedule.folder, header, arrays, widths)
+        schedule.last = wallclock.monotonic()
+        if schedule.trigger is not None:
+            schedule.trigger.passed(0.0, self.engine.collisions_per_particle)
+        return path
+
+    def restore(self, ck: Checkpoint) -> None:
+        """Take up a checkpoint of a simulation built from the same scene, with the same
+        observers (in the same order): the engine, the clocks of the run, every observer (its
+        trigger, and its files cut back to the checkpoint) and the checkpoint schedule."""
+        values = ck.values
+        self.engine.restore_state(ck.arrays, ck.widths, values["engine"])
+        sim = values["simulation"]
+        self.wall_seconds = sim["wall_seconds"]
+        self.initial_temperatures = tuple(sim["initial_temperatures"])
+        states = values["observers"]
+        kept = [obs for obs in self.observers if obs.checkpointed]
+        if [s["kind"] for s in states] != [type(o).__name__ for o in kept]:
+            raise CheckpointError(f"{ck.path}: its observers ({', '.join(s['kind'] for s in states)}) are not "
+                                  f"this run's ({', '.join(type(o).__name__ for o in kept)})")
+        for obs, state in zip(kept, states):
+            obs.restore(state)
+        now, s_now = self.engine.time, self.engine.collisions_per_particle
+        for obs in self.observers:
+            if not obs.checkpointed:  # a new observer of the terminal: from now on
+                obs.trigger.passed(now, s_now)
+        if self.checkpoints is not None and self.checkpoints.trigger is not None and values["schedule"]:
+            restore_trigger(self.checkpoints.trigger, values["schedule"])
+        self.resumed = True
+
+    def _after_stop(self) -> None:
+        """A checkpoint if one is due or a signal asked the run to stop (then Interrupted)."""
+        signal = self.stop_request.signal
+        if signal is not None:
+            raise Interrupted(signal, self.checkpoint() if self.checkpoints is not None else None)
+        if self.checkpoints is None:
+            return
+        if self.checkpoints.due(self.engine.collisions_per_particle):
+            self.checkpoint()
+
     def run(self) -> None:
-        """Run to the scene's stop; observers see t = 0 and the final state too. The state is
-        synchronised when this returns."""
+        """Run to the scene's stop; observers see t = 0 (unless the run was restored from a
+        checkpoint) and the final state too. The state is synchronised when this returns."""
         self._observables = None
-        self.initial_temperatures = self.engine.temperatures()
-        self._notify_stop(force=True)
-        start = wallclock.perf_counter()
         try:
+            if not self.resumed:
+                self.initial_temperatures = self.engine.temperatures()
+                self._notify_stop(force=True)
+                if self.checkpoints is not None and self.checkpoints.trigger is not None:
+                    self.checkpoints.trigger.passed(0.0, 0.0)
+            start = wallclock.perf_counter()
             while True:
                 t_stop, s_stop, times = self._next_stop()
                 until_collisions = math.ceil(s_stop * self.n / 2 - 1e-9) if math.isfinite(s_stop) else math.inf
@@ -158,9 +272,27 @@ class Simulation:
                     self.stop_reason = reason
                     self.engine.synchronise()
                     self._notify_stop(force=True)
-                    return
+                    if self.checkpoints is not None:
+                        self.checkpoint()
+                    break
                 self._notify_stop()
+                self._after_stop()
                 start = wallclock.perf_counter()
-        finally:
-            for obs in self.observers:
+        except BaseException as err:
+            if self.reserve is not None and write_fault(err):
+                self.reserve.release()  # room to flush and close what is open
+            self._close_observers(failed=True)
+            raise
+        self._close_observers(failed=False)
+
+    def _close_observers(self, failed: bool) -> None:
+        """Close every observer, each even if another fails; the first failure is raised unless
+        the run has failed already (its error is the one to report)."""
+        first = None
+        for obs in self.observers:
+            try:
                 obs.close()
+            except Exception as err:
+                first = first or err
+        if first is not None and not failed:
+            raise first

@@ -3,6 +3,7 @@ exactly at the next firing. A trigger fires in physical time or in collisions pe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -93,3 +94,26 @@ class AnyOf(Trigger):
         for p in self.parts:
             if p.due(time, collisions_per_particle):
                 p.passed(time, collisions_per_particle)
+
+
+def trigger_state(trigger: Trigger) -> dict:
+    """Where a trigger stands (every field, its position included), as plain data for a
+    checkpoint; ``AnyOf`` gives its parts'."""
+    if isinstance(trigger, AnyOf):
+        return {"kind": "AnyOf", "parts": [trigger_state(p) for p in trigger.parts]}
+    fields = {f.name: getattr(trigger, f.name) for f in dataclasses.fields(trigger)}
+    return {"kind": type(trigger).__name__, "fields": fields}
+
+
+def restore_trigger(trigger: Trigger, state: dict) -> None:
+    """Put a trigger made from the same scene back where :func:`trigger_state` found it."""
+    if state.get("kind") != type(trigger).__name__:
+        raise ValueError(f"a {type(trigger).__name__} trigger cannot take the state of a {state.get('kind')}")
+    if isinstance(trigger, AnyOf):
+        if len(state["parts"]) != len(trigger.parts):
+            raise ValueError("trigger parts differ from the checkpoint's")
+        for part, part_state in zip(trigger.parts, state["parts"]):
+            restore_trigger(part, part_state)
+        return
+    for name, value in state["fields"].items():
+        setattr(trigger, name, tuple(value) if isinstance(getattr(trigger, name), tuple) else value)

@@ -636,7 +636,7 @@ class EventDrivenEngine(Engine):
                 break
             if next_event > t_stop:
                 if math.isfinite(t_stop):
-                    self._now = t_stop
+                    self._now = max(self._now, t_stop)  # never back in time
                 break
         self._write_box()
         self._synced = False

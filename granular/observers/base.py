@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typing
 
-from ..triggers import Trigger
+from ..triggers import Trigger, restore_trigger, trigger_state
 
 if typing.TYPE_CHECKING:
     from ..simulation import Simulation
@@ -20,9 +20,22 @@ class Observer:
 
     trigger: Trigger
     needs_state: bool = True
+    checkpointed: bool = True  # False: left out of checkpoints (it writes no file), new on resume
 
     def observe(self, sim: "Simulation") -> None:
         raise NotImplementedError
 
     def close(self) -> None:
         """Finish writing (called once, also after an error)."""
+
+    def checkpoint(self) -> dict:
+        """Plain data from which a resumed run goes on observing as this observer would have:
+        its trigger's position here; observers with outputs add theirs (rows written, frames)."""
+        return {"kind": type(self).__name__, "trigger": trigger_state(self.trigger)}
+
+    def restore(self, state: dict) -> None:
+        """Take up a :meth:`checkpoint` of an observer made from the same scene."""
+        if state.get("kind") != type(self).__name__:
+            raise ValueError(f"observer {type(self).__name__} cannot take the checkpoint of a {state.get('kind')}")
+        restore_trigger(self.trigger, state["trigger"])
+

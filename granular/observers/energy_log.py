@@ -29,7 +29,7 @@ import numpy as np
 from ..triggers import Trigger
 from .base import Observer
 from .h5md import (RESERVED_PARAMETERS, Clock, H5MDFile, TimeSeries, attr_value, iter_series,
-                   open_for_reading)
+                   open_for_reading, truncate_series)
 
 SKIPPED = ("time", "collisions")
 
@@ -78,14 +78,17 @@ class EnergyLog(Observer):
     needs_state = False  # velocities and spins only
 
     def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger,
-                 extra_parameters: dict | None = None):
+                 extra_parameters: dict | None = None, resume: bool = False):
         self.scene = scene
         self.trigger = trigger
-        self.h5: H5MDFile | None = _open(path, scene, extra_parameters)
+        # resume: the file of the run being resumed, cut back to the checkpoint by restore()
+        self.h5: H5MDFile | None = (H5MDFile(path, resume=True).acquire() if resume
+                                    else _open(path, scene, extra_parameters))
         self.path = self.h5.path
         self.clock: Clock | None = None
         self.series: dict[str, TimeSeries] = {}
         self.points = 0
+        self._rollback: int | None = None  # rows to cut back to at close, after a failed write
 
     def _series(self, name: str, shape: tuple[int, ...]) -> TimeSeries:
         ts = self.series.get(name)
@@ -102,21 +105,48 @@ class EnergyLog(Observer):
         if self.h5 is None or self.h5.closed:
             raise ValueError(f"energy log {self.path} is closed")
         step, time, values = log_row(sim)
-        for name, value in values.items():  # create new series before the clock moves on
-            self._series(name, value.shape)
-        self.clock.append(step, time)
-        for name, ts in self.series.items():
-            if name in values:
-                ts.append_value(values[name])
-            else:
-                ts.append_value(math.nan)
+        rows = len(self.clock) if self.clock is not None else 0
+        try:
+            for name, value in values.items():  # create new series before the clock moves on
+                self._series(name, value.shape)
+            self.clock.append(step, time)
+            for name, ts in self.series.items():
+                if name in values:
+                    ts.append_value(values[name])
+                else:
+                    ts.append_value(math.nan)
+            self.h5.flush()
+        except BaseException:
+            self._rollback = rows  # a row half written (a full disk): close() cuts it
+            raise
         self.points += 1
-        self.h5.flush()
 
     def close(self) -> None:
         h5, self.h5 = self.h5, None
         if h5 is not None:
-            h5.release()
+            try:
+                if self._rollback is not None and "observables" in h5.file:
+                    truncate_series(h5.file["observables"], self._rollback)
+            finally:
+                h5.release()
+
+    def checkpoint(self) -> dict:
+        self.h5.sync()
+        return {**super().checkpoint(), "rows": len(self.clock) if self.clock is not None else 0,
+                "points": self.points}
+
+    def restore(self, state: dict) -> None:
+        """The trigger back, the rows written after the checkpoint cut, every series attached."""
+        super().restore(state)
+        group = self.h5.file.get("observables")
+        if group is not None:
+            truncate_series(group, state["rows"])
+            for name, series_group in iter_series(group):
+                ts = TimeSeries(series_group, clock=self.clock)
+                self.clock = ts.clock
+                self.series[name] = ts
+        self.points = state["points"]
+        self.h5.flush()
 
 
 def read_energy_log(path: Path | str, attempts: int = 5) -> dict[str, np.ndarray]:
@@ -130,7 +160,7 @@ def read_energy_log(path: Path | str, attempts: int = 5) -> dict[str, np.ndarray
             return _read_energy_log(path)
         except FileNotFoundError:
             raise
-        except (OSError, KeyError):
+        except (OSError, KeyError, RuntimeError):  # h5py's errors of a read caught mid-write
             if attempt == attempts - 1:
                 raise
             sleep(0.05)
@@ -151,3 +181,12 @@ def _read_energy_log(path: Path | str) -> dict[str, np.ndarray]:
     out = {"time": time[:n], "collisions": step[:n]}
     out.update({name: v[:n] for name, v in values.items()})
     return out
+
+
+def read_parameters(path: Path | str) -> tuple[str, list[str], str]:
+    """(scene TOML verbatim, --set overrides, scene name) of the run that wrote a log."""
+    with open_for_reading(path) as f:
+        p = f["parameters"].attrs
+        overrides = [str(x.decode() if isinstance(x, bytes) else x) for x in p["overrides"]]
+        return str(p["scene_toml"]), overrides, str(p["scene_name"])
+

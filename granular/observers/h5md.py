@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import os
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -130,11 +131,14 @@ class H5MDFile:
     """
 
     def __init__(self, path: Path | str, scene=None, extra_parameters: dict | None = None,
-                 author: str = AUTHOR):
+                 author: str = AUTHOR, resume: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file: h5py.File | None = h5py.File(self.path, "w", libver=LIBVER)
         self._users = 0
+        if resume:  # a file this program wrote, to be cut back and appended to
+            self.file: h5py.File | None = h5py.File(self.path, "r+", libver=LIBVER)
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(self.path, "w", libver=LIBVER)
         try:
             write_h5md_header(self.file, author)
             if scene is not None:
@@ -172,6 +176,13 @@ class H5MDFile:
         if self.file is not None:
             self.file.flush()
 
+    def sync(self) -> None:
+        """Flush and fsync: what was written survives a crash of the machine too (before a
+        checkpoint that counts these rows is written)."""
+        if self.file is not None:
+            self.file.flush()
+            os.fsync(self.file.id.get_vfd_handle())
+
     def __enter__(self) -> "H5MDFile":
         return self
 
@@ -199,9 +210,13 @@ def _value_chunks(shape: tuple[int, ...], per_frame: bool = False) -> tuple[int,
 
 
 class Clock:
-    """The ``step`` and ``time`` datasets shared (hard-linked) by a set of time series."""
+    """The ``step`` and ``time`` datasets shared (hard-linked) by a set of time series
+    (``attach`` takes those already in ``parent``)."""
 
-    def __init__(self, parent: h5py.Group):
+    def __init__(self, parent: h5py.Group, attach: bool = False):
+        if attach:
+            self.step, self.time = parent["step"], parent["time"]
+            return
         self.step = parent.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64,
                                           chunks=(_CHUNK_ROWS,))
         self.time = parent.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
@@ -228,6 +243,11 @@ class TimeSeries:
                  dtype=np.float64, fill: float = math.nan, per_frame: bool = False):
         self.group = group
         self.shape = tuple(int(s) for s in shape)
+        if "value" in group:  # a series already in the file (a resumed run): attach to it
+            self.clock = clock if clock is not None else Clock(group, attach=True)
+            self.value = group["value"]
+            self.shape = tuple(self.value.shape[1:])
+            return
         if clock is None:
             clock = Clock(group)
         else:
@@ -252,6 +272,23 @@ class TimeSeries:
         """Append one row to a series that owns its clock."""
         self.clock.append(step, time)
         self.append_value(value)
+
+
+def truncate_series(group: h5py.Group, rows: int) -> None:
+    """Cut every time series below ``group`` to its first ``rows`` rows (the rows written after a
+    checkpoint, before the run was stopped), so that a resumed run appends where the checkpoint
+    left off and ``step`` stays strictly increasing."""
+    for _, series in iter_series(group):
+        for key in ("step", "time", "value"):
+            ds = series[key]
+            if ds.shape[0] > rows:
+                ds.resize((rows, *ds.shape[1:]))
+
+
+def series_rows(group: h5py.Group) -> int:
+    """The number of complete rows of the time series below ``group`` (0 if there are none)."""
+    lengths = [min(s[k].shape[0] for k in ("step", "time", "value")) for _, s in iter_series(group)]
+    return min(lengths) if lengths else 0
 
 
 def open_for_reading(path: Path | str) -> h5py.File:

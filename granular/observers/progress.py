@@ -15,6 +15,7 @@ class Progress(Observer):
     """Progress towards the first of the scene's stop criteria that will be met."""
 
     needs_state = False  # velocities and spins only
+    checkpointed = False  # a resumed run shows a bar of its own
 
     def __init__(self, scene, trigger):
         self.trigger = trigger

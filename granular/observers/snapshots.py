@@ -22,7 +22,7 @@ import numpy as np
 
 from ..triggers import Trigger
 from .base import Observer
-from .h5md import H5MDFile, TimeSeries, _STR
+from .h5md import H5MDFile, TimeSeries, _STR, truncate_series
 
 GROUP = "all"
 
@@ -43,27 +43,32 @@ class Snapshots(Observer):
     ``path`` is a file to create (with ``/h5md`` and ``/parameters``) or an open, shared
     :class:`H5MDFile`. ``n`` is the number of particles; the datasets exist from the start."""
 
-    def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger, n: int):
+    def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger, n: int, resume: bool = False):
         self.scene = scene
         self.trigger = trigger
         self.n = int(n)
+        # resume: the file of the run being resumed (its datasets are attached, then cut back to
+        # the checkpoint by restore())
         self.h5: H5MDFile | None = path.acquire() if isinstance(path, H5MDFile) else \
-            H5MDFile(path, scene).acquire()
+            H5MDFile(path, scene, resume=resume).acquire()
         self.path = self.h5.path
         self.frames = 0
+        self._rollback: int | None = None  # frames to cut back to at close, after a failed write
         try:
             g = self.h5.group(f"particles/{GROUP}")
-            box = g.create_group("box")
+            box = g.require_group("box")
             box.attrs["dimension"] = np.int32(3)
             box.attrs["boundary"] = np.array(["periodic"] * 3, dtype=_STR)
             shape = (self.n, 3)
-            self.position = TimeSeries(g.create_group("position"), shape, per_frame=True)
+            self.position = TimeSeries(g.require_group("position"), shape, per_frame=True)
             clock = self.clock = self.position.clock
-            self.velocity = TimeSeries(g.create_group("velocity"), shape, clock=clock, per_frame=True)
-            self.angular_velocity = TimeSeries(g.create_group("angular_velocity"), shape, clock=clock,
+            self.velocity = TimeSeries(g.require_group("velocity"), shape, clock=clock, per_frame=True)
+            self.angular_velocity = TimeSeries(g.require_group("angular_velocity"), shape, clock=clock,
                                                per_frame=True)
-            self.edges = TimeSeries(box.create_group("edges"), (3,), clock=clock)
+            self.edges = TimeSeries(box.require_group("edges"), (3,), clock=clock)
             self.orientation: TimeSeries | None = None
+            if "orientation" in g:
+                self.orientation = TimeSeries(g["orientation"], (self.n, 4), clock=clock, per_frame=True)
             self._group = g
             self.h5.flush()
         except BaseException:
@@ -86,17 +91,36 @@ class Snapshots(Observer):
         if quat is not None and self.orientation is None:
             self.orientation = TimeSeries(self._group.create_group("orientation"), (self.n, 4),
                                           clock=self.clock, per_frame=True)
-        self.clock.append(int(obs["collisions"]), float(obs["time"]))
-        self.position.append_value(position)
-        self.velocity.append_value(velocity)
-        self.angular_velocity.append_value(spin)
-        self.edges.append_value(np.full(3, L))
-        if self.orientation is not None:
-            self.orientation.append_value(np.nan if quat is None else quat)
+        try:
+            self.clock.append(int(obs["collisions"]), float(obs["time"]))
+            self.position.append_value(position)
+            self.velocity.append_value(velocity)
+            self.angular_velocity.append_value(spin)
+            self.edges.append_value(np.full(3, L))
+            if self.orientation is not None:
+                self.orientation.append_value(np.nan if quat is None else quat)
+            self.h5.flush()
+        except BaseException:
+            self._rollback = self.frames  # a frame half written (a full disk): close() cuts it
+            raise
         self.frames += 1
-        self.h5.flush()
 
     def close(self) -> None:
         h5, self.h5 = self.h5, None
         if h5 is not None:
-            h5.release()
+            try:
+                if self._rollback is not None:
+                    truncate_series(self._group, self._rollback)
+            finally:
+                h5.release()
+
+    def checkpoint(self) -> dict:
+        self.h5.sync()
+        return {**super().checkpoint(), "frames": self.frames}
+
+    def restore(self, state: dict) -> None:
+        """The trigger back and the frames written after the checkpoint cut."""
+        super().restore(state)
+        truncate_series(self._group, state["frames"])
+        self.frames = state["frames"]
+        self.h5.flush()

@@ -13,6 +13,7 @@ on while ffmpeg takes in a frame (a 1280x720 frame is 3.7 MB, the pipe holds 64 
 
 from __future__ import annotations
 
+import os
 import queue
 import subprocess
 import threading
@@ -104,3 +105,85 @@ class MovieWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _remux(args: list[str], out: Path) -> None:
+    """Run ffmpeg with ``args`` into a temporary file beside ``out`` (stream copy, no
+    re-encoding), then rename it over ``out``."""
+    tmp = out.with_name(out.stem + ".tmp.mp4")
+    cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", *args, "-c", "copy",
+           "-movflags", "+frag_keyframe+empty_moov+default_base_moof", "-f", "mp4", str(tmp)]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise RuntimeError(f"ffmpeg could not join or cut {out}: {result.stderr.strip()[-500:]}")
+    os.replace(tmp, out)
+
+
+def count_frames(path: Path) -> int:
+    """The frames of a movie, read without decoding."""
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.count_frames_and_secs(str(path))[0]
+
+
+class Movie:
+    """``movie.mp4`` as a run writes it, across checkpoints and resumed runs.
+
+    Until the first :meth:`seal` the frames stream straight into ``path`` (a killed run keeps a
+    playable movie, see :class:`MovieWriter`). A checkpoint seals the movie: the writer is
+    closed, and the frames written since the last seal, kept in a part file beside it, are
+    joined to ``path`` without re-encoding (ffmpeg's concat demuxer, stream copy), so ``path``
+    then holds exactly the frames the checkpoint counts. A resumed run (``resume_frames``) cuts
+    ``path`` back to that count (again a stream copy; frames after the checkpoint are made
+    again) and goes on in a new part."""
+
+    def __init__(self, path: Path | str, width: int, height: int, resume_frames: int | None = None,
+                 **writer_options):
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.stem + ".part.mp4")
+        self.width, self.height = width, height
+        self.options = writer_options
+        self.writer: MovieWriter | None = None
+        self.sealed = 0  # frames complete in self.path
+        self.frames = 0
+        if resume_frames is not None:
+            self._resume(resume_frames)
+
+    def _resume(self, frames: int) -> None:
+        self.part.unlink(missing_ok=True)
+        if frames == 0:
+            self.path.unlink(missing_ok=True)
+        else:
+            have = count_frames(self.path) if self.path.exists() else 0
+            if have < frames:
+                raise RuntimeError(f"{self.path} holds {have} frames, the checkpoint counts {frames}")
+            if have > frames:
+                _remux(["-i", str(self.path), "-frames:v", str(frames)], self.path)
+        self.sealed = self.frames = frames
+
+    def write(self, frame: np.ndarray) -> None:
+        if self.writer is None:
+            target = self.path if self.sealed == 0 else self.part
+            self.writer = MovieWriter(target, self.width, self.height, **self.options)
+        self.writer.write(frame)
+        self.frames += 1
+
+    def seal(self) -> int:
+        """Close the writer and join what it wrote to ``path``; returns the frames in ``path``."""
+        if self.writer is not None:
+            writer, self.writer = self.writer, None
+            writer.close()
+            if writer.path == self.part:
+                listing = self.path.with_name(self.path.stem + ".parts.txt")
+                listing.write_text("".join(f"file '{p.resolve()}'\n" for p in (self.path, self.part)))
+                try:
+                    _remux(["-f", "concat", "-safe", "0", "-i", str(listing)], self.path)
+                finally:
+                    listing.unlink(missing_ok=True)
+                self.part.unlink()
+            self.sealed = self.frames
+        return self.sealed
+
+    def close(self) -> None:
+        self.seal()

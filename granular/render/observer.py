@@ -19,7 +19,7 @@ from .. import theory
 from ..observers.base import Observer
 from ..triggers import AnyOf, AtTimes, EveryCollisions, LogSpacedTime, Trigger
 from .caption import FrameInfo, compose, rgb
-from .movie import MovieWriter
+from .movie import Movie
 from .renderer import Renderer
 from .settings import RenderSettings
 
@@ -51,7 +51,7 @@ class FrameObserver(Observer):
         self.trigger = AnyOf((self.movie_part,) + ((self.still_part,) if self.still_part else ()))
         self.title = scene_title(scene)
         self.renderer: Renderer | None = None
-        self.movie: MovieWriter | None = None
+        self.movie: Movie | None = None
         self.frames = 0
         self.history: list[tuple[float, float, float]] = []
         self.last: np.ndarray | None = None
@@ -83,14 +83,31 @@ class FrameObserver(Observer):
     def _movie_frame(self, frame: np.ndarray) -> None:
         s = self.settings
         if s.movie:
-            if self.movie is None:
-                self.out_dir.mkdir(parents=True, exist_ok=True)
-                self.movie = MovieWriter(self.out_dir / "movie.mp4", s.width, s.height, fps=s.fps, crf=s.crf,
-                                         keyframe_every=s.keyframe_every)
+            self._open_movie()
             self.movie.write(frame)
         if s.still_every and self.frames % s.still_every == 0:
             self._png(frame, self.out_dir / "frames" / f"frame_{self.frames:06d}.png")
         self.frames += 1
+
+    def _open_movie(self, resume_frames: int | None = None) -> None:
+        if self.movie is None:
+            s = self.settings
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.movie = Movie(self.out_dir / "movie.mp4", s.width, s.height, resume_frames=resume_frames,
+                               fps=s.fps, crf=s.crf, keyframe_every=s.keyframe_every)
+
+    def checkpoint(self) -> dict:
+        """Seals the movie (see :class:`Movie`), so that the checkpoint counts complete frames."""
+        movie_frames = self.movie.seal() if self.movie is not None else 0
+        return {**super().checkpoint(), "frames": self.frames, "movie_frames": movie_frames,
+                "history": [list(h) for h in self.history]}
+
+    def restore(self, state: dict) -> None:
+        super().restore(state)
+        self.frames = state["frames"]
+        self.history = [tuple(h) for h in state["history"]]
+        if self.settings.movie:
+            self._open_movie(resume_frames=state["movie_frames"])
 
     @staticmethod
     def _png(frame: np.ndarray, path: Path) -> None:
