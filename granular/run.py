@@ -37,6 +37,23 @@ class NoDevice(RuntimeError):
     """The scene asks for a GPU that this machine does not have."""
 
 
+def _short_source_positions() -> None:
+    """Taichi 1.7 draws a caret diagram of the source line for every expression of every kernel
+    it builds (for its error messages), also when the compiled kernel then comes from its
+    offline cache: about a quarter of the CPU time of building this program's kernels. Keep
+    the file, line and function only (what its error messages start with)."""
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:  # another Taichi: leave it as it is
+        return
+
+    def position(self, node) -> str:
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
+
+    if hasattr(ASTTransformerContext, "get_pos_info"):
+        ASTTransformerContext.get_pos_info = position
+
+
 def init_taichi(arch: str = "cpu") -> None:
     """Initialise Taichi once per process, f64 by default, on the named arch.
 
@@ -50,6 +67,7 @@ def init_taichi(arch: str = "cpu") -> None:
             raise RuntimeError(f"Taichi already runs on {_taichi_arch}; cannot switch to {arch} in one process")
         return
     target = ti.cpu if arch == "cpu" else ti.cuda
+    _short_source_positions()
     ti.init(arch=target, default_fp=ti.f64, offline_cache=True, log_level=ti.WARN)
     if ti.lang.impl.current_cfg().arch != target:  # Taichi falls back to the CPU silently
         ti.reset()

@@ -182,6 +182,8 @@ class Movie:
                 finally:
                     listing.unlink(missing_ok=True)
                 self.part.unlink()
+            with open(self.path, "rb") as f:  # on disk before a checkpoint counts its frames
+                os.fsync(f.fileno())
             self.sealed = self.frames
         return self.sealed
 

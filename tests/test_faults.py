@@ -1,0 +1,99 @@
+"""Write faults on real file systems: a disk that fills during the run (a small tmpfs, so writes
+really fail with ENOSPC) and a read-only folder (a tmpfs remounted read-only, which stops root
+too): exit 1 with one line, nothing corrupted, and the run goes on with `granular resume`."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from granular import __version__
+from granular.checkpoint import load_latest
+from granular.observers.energy_log import read_energy_log
+
+from conftest import scene_text
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def granular(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "granular.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+def _mount(path: Path, *options: str) -> bool:
+    path.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", ",".join(options), "tmpfs", str(path)],
+                          capture_output=True)
+    return done.returncode == 0
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 12 MiB file system (the run's space reserve takes 8 of them)."""
+    disk = tmp_path / "disk"
+    if not _mount(disk, "size=12m"):
+        pytest.skip("this machine does not let the tests mount a tmpfs")
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+@pytest.fixture
+def read_only_disk(tmp_path):
+    disk = tmp_path / "ro"
+    if not _mount(disk, "size=1m"):
+        pytest.skip("this machine does not let the tests mount a tmpfs")
+    (disk / "existing").mkdir()
+    subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True, capture_output=True)
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_full_disk_ends_the_run_with_one_line_and_loses_nothing(small_disk, tmp_path):
+    scene = tmp_path / "filling.toml"
+    scene.write_text(scene_text(n=2048, phi=0.1, e=0.9, beta=0.0, until="until_collisions_per_particle = 60.0")
+                     + "[snapshots]\nevery_collisions_per_particle = 0.25\n"
+                       "[checkpoint]\nevery_collisions_per_particle = 2.0\n")
+    out = small_disk / "run"
+    result = granular("run", str(scene), "--out", str(out), "--quiet")
+    assert result.returncode == 1, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("granular:")]
+    assert len(lines) == 1 and "no space left on device" in lines[0] and "granular resume" in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    # what was written is whole: the log, the snapshots up to the failure, the last checkpoint
+    log = read_energy_log(out / "log.h5")
+    assert len(log["time"]) > 5 and np.all(np.diff(log["time"]) > 0)
+    assert np.all(np.isfinite(log["temperature_translational"]))
+    with h5py.File(out / "snapshots.h5md", "r") as f:
+        g = f["particles/all"]
+        frames = g["position/value"].shape[0]
+        assert frames == g["position/step"].shape[0] == g["velocity/value"].shape[0] > 2
+        assert np.all(np.isfinite(g["position/value"][frames - 1]))
+    ck = load_latest(out, __version__)
+    assert ck is not None and ck.header["collisions_per_particle"] > 0
+    # with room again (the folder moved to a larger disk), the run goes on to its end
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    result = granular("resume", str(moved), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((moved / "summary.json").read_text())["collisions_per_particle"] >= 60.0
+    log = read_energy_log(moved / "log.h5")
+    assert np.all(np.diff(log["time"]) > 0)
+
+
+def test_a_read_only_folder_ends_the_run_with_one_line_and_writes_nothing(read_only_disk, tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(scene_text(n=500, phi=0.1))
+    for out in (read_only_disk / "existing", read_only_disk / "new" / "deeper"):
+        result = granular("run", str(scene), "--out", str(out), "--quiet")
+        assert result.returncode == 1, result.stderr
+        lines = [line for line in result.stderr.splitlines() if line.startswith("granular:")]
+        assert len(lines) == 1 and "read-only file system" in lines[0], result.stderr
+        assert "Traceback" not in result.stderr
+    assert [p.name for p in read_only_disk.iterdir()] == ["existing"]
+    assert list((read_only_disk / "existing").iterdir()) == []
