@@ -63,7 +63,7 @@ def main() -> None:
                           "write_seconds": write, "write_seconds_all": writes, "read_seconds": read,
                           "restore_seconds": restore,
                           "default_cadence_cost": write / scene.checkpoint.every_seconds}))
-        sim._close_observers(failed=False)
+        sim.close(failed=False)
         shutil.rmtree(folder, ignore_errors=True)
 
 

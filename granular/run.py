@@ -341,8 +341,8 @@ def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = Fa
             raise CheckpointError(f"{ck.path}: its scene is not the one of {log}; it belongs to another run")
     init_taichi(scene.engine.arch)
     sim = build_simulation(scene, out_dir, progress=progress, resume=ck)
-    if sim._finished():
-        sim._close_observers(failed=False)
+    if sim.stop_reached():
+        sim.close(failed=False)
         return None
     sim.reserve = _open_folder(out_dir)
     if stop is not None:

@@ -130,7 +130,8 @@ class Simulation:
             s = min(s, (math.floor(self.engine.collisions_per_particle / every + 1e-9) + 1) * every)
         return t, s
 
-    def _finished(self) -> str:
+    def stop_reached(self) -> str:
+        """The ``[run]`` criterion met at the current point ('' if none)."""
         r = self.scene.run
         obs = self.observables()
         t_stop, s_stop = self._limits()
@@ -267,7 +268,7 @@ class Simulation:
                     self._observables = reading
                     self._notify(reading["time"], reading["collisions_per_particle"], readers_only=True)
                 self._observables = None
-                reason = self._finished()
+                reason = self.stop_reached()
                 if reason:
                     self.stop_reason = reason
                     self.engine.synchronise()
@@ -281,11 +282,11 @@ class Simulation:
         except BaseException as err:
             if self.reserve is not None and write_fault(err):
                 self.reserve.release()  # room to flush and close what is open
-            self._close_observers(failed=True)
+            self.close(failed=True)
             raise
-        self._close_observers(failed=False)
+        self.close(failed=False)
 
-    def _close_observers(self, failed: bool) -> None:
+    def close(self, failed: bool = False) -> None:
         """Close every observer, each even if another fails; the first failure is raised unless
         the run has failed already (its error is the one to report)."""
         first = None
