@@ -1,6 +1,29 @@
 """granular: inelastic rough hard spheres after Huthmann & Zippelius, PRE 56, R6275 (1997).
 
-See ``docs/model.md`` for the model; the package layout follows ``docs/design.md``.
+The Python API (:mod:`granular.api`) is re-exported here: :func:`load_scene`, :func:`simulate`,
+:func:`make_simulation`, :func:`scenes`, :func:`read_log`, :func:`read_snapshots`. The modules
+behind it are reachable as attributes, imported when first touched (``granular.theory``,
+``granular.engines``, ``granular.collision``, ...), so importing the package imports no Taichi.
+The model is in docs/model.md, the layout in docs/design.md.
 """
 
+import importlib
+
 __version__ = "0.1.0"
+
+from .api import (RunResult, load_scene, make_simulation, read_log, read_snapshots, scenes,  # noqa: E402
+                  simulate)
+from .scene import Scene, SceneError  # noqa: E402
+
+SUBMODULES = ("api", "collision", "engines", "initial", "observers", "render", "run", "scene", "schema",
+              "simulation", "state", "theory", "triggers", "validation")
+
+__all__ = ["__version__", "RunResult", "Scene", "SceneError", "load_scene", "make_simulation", "read_log",
+           "read_snapshots", "scenes", "simulate", *SUBMODULES]
+
+
+def __getattr__(name: str):
+    """``granular.theory``, ``granular.engines``, ...: the submodule, imported on first use."""
+    if name in SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'granular' has no attribute {name!r}")

@@ -1,5 +1,5 @@
-"""The ``granular`` command: ``run`` a scene, ``resume`` a run, ``render`` snapshots again,
-``stress`` the engine, ``validate`` the physics, ``bench`` its speed.
+"""The ``granular`` command: ``run`` a scene, ``resume`` a run, list the shipped ``scenes``,
+``render`` snapshots again, ``stress`` the engine, ``validate`` the physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run, 128 + the signal's number when SIGINT (130) or
@@ -20,7 +20,7 @@ def _add_run(sub) -> None:
     p = sub.add_parser("run", help="run a scene (default: the paper's Fig. 1 in a small box)",
                        description="Run a scene and write log.h5, energy.png, summary.json and checkpoints.")
     p.add_argument("scene", nargs="?", default=None,
-                   help="a scene file, or the name of a shipped scene (default: 'default')")
+                   help="a scene file, or a shipped scene's name (granular scenes lists them; default: fig1)")
     p.add_argument("--engine", choices=("edmd", "stepped"), help="override [engine] kind")
     p.add_argument("--arch", choices=("cpu", "gpu"), help="override [engine] arch")
     p.add_argument("--out", type=Path, help="output folder (default: renders/<scene>/)")
@@ -100,8 +100,9 @@ def _guarded(job) -> int:
 
 
 def _run(args) -> int:
-    from .run import RENDERS, run_scene
-    from .scene import SceneError, load_scene
+    from .api import load_scene, simulate
+    from .run import RENDERS
+    from .scene import SceneError
 
     overrides = list(args.overrides)
     if args.engine:
@@ -115,8 +116,8 @@ def _run(args) -> int:
         return 2
     out = args.out if args.out is not None else RENDERS / scene.name
     stop = _stop_on_signals()
-    return _guarded(lambda: run_scene(scene, out, progress=not args.quiet, quiet=args.quiet,
-                                      overwrite=args.overwrite, stop=stop))
+    return _guarded(lambda: simulate(scene, out, progress=not args.quiet, quiet=args.quiet,
+                                     overwrite=args.overwrite, stop=stop))
 
 
 def _resume(args) -> int:
@@ -132,6 +133,33 @@ def _resume(args) -> int:
                   f"--set run.KEY=VALUE", file=sys.stderr)
 
     return _guarded(job)
+
+
+def _add_scenes(sub) -> None:
+    p = sub.add_parser("scenes", help="list the shipped scenes, or print one's TOML",
+                       description="List the shipped scenes with the first line of their descriptions; "
+                                   "with a NAME, print that scene's TOML (a start for a scene of your own).")
+    p.add_argument("name", nargs="?", default=None, help="a shipped scene")
+
+
+def _scenes(args) -> int:
+    from .api import scenes
+    from .scene import SCENES_DIR, SceneError, find_scene, shipped_scenes
+
+    if args.name is None:
+        listed = scenes()
+        width = max(map(len, listed), default=0)
+        for name, summary in listed.items():
+            print(f"{name:<{width}}  {summary}")
+        print(f"(in {SCENES_DIR}; 'granular scenes NAME' prints one, 'granular run NAME' runs it)")
+        return 0
+    try:
+        path = shipped_scenes().get(args.name) or find_scene(args.name)
+    except SceneError as err:
+        _error(str(err))
+        return 2
+    print(path.read_text(), end="")
+    return 0
 
 
 def _add_stress(sub) -> None:
@@ -239,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
     _add_resume(sub)
+    _add_scenes(sub)
     _add_stress(sub)
     _add_validate(sub)
     _add_bench(sub)
@@ -250,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
     if args.command == "resume":
         return _resume(args)
+    if args.command == "scenes":
+        return _scenes(args)
     if args.command == "render":
         return rerender.run(args)
     if args.command == "stress":

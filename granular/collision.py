@@ -7,7 +7,7 @@ Numbers (e, beta, mu, k, t_c) are run-time arguments; the structure of the rule 
 switched at compile time (``ti.static``) by three flags taken from the scene:
 
 * ``rough``    -- spins take part (False for beta = -1 without friction: spins never change),
-* ``friction`` -- Walton's Coulomb friction, beta = min(beta0, -1 + mu (1+e)(1+1/k)|n.v12|/|V_t|),
+* ``friction`` -- Walton's Coulomb friction, ``beta = min(beta0, -1 + mu (1+e)(1+1/k)|n.v12|/|V_t|)``,
 * ``tc``       -- the TC model: the normal part is elastic if a partner collided less than t_c ago.
 """
 
@@ -32,7 +32,7 @@ class RuleFlags:
 
 @ti.func
 def walton_beta(vn_abs, vt_norm, e, beta0, mu, k):
-    """Walton's tangential restitution: min(beta0, -1 + mu (1+e)(1+1/k) |n.v12| / |V_t|)."""
+    """Walton's tangential restitution: ``min(beta0, -1 + mu (1+e)(1+1/k) |n.v12| / |V_t|)``."""
     b = beta0
     if vt_norm > 0.0:
         b = ti.min(beta0, -1.0 + mu * (1.0 + e) * (1.0 + 1.0 / k) * vn_abs / vt_norm)
@@ -53,7 +53,7 @@ def resolve(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
 
     ``n`` is the unit vector from 1 to 2 at contact. Returns ``(dv, dw, dE)``:
     v1' = v1 + dv, v2' = v2 - dv, w1' = w1 + dw, w2' = w2 + dw, and dE the kinetic
-    energy lost, (1/4)(1-e^2)(n.v12)^2 + (1/4)(k/(1+k))(1-beta^2)|V_t|^2.
+    energy lost, ``(1/4)(1-e^2)(n.v12)^2 + (1/4)(k/(1+k))(1-beta^2)|V_t|^2``.
     ``elastic_normal`` (TC model) sets e = 1 for the normal part.
     """
     v12 = v1 - v2

@@ -3,10 +3,12 @@
 Nothing is written before the scene has been checked, and nothing into a folder that holds a
 run's outputs unless asked (``overwrite``). Outputs go to ``renders/<scene>/`` unless ``--out``
 says otherwise: ``log.h5`` (H5MD energy log), ``energy.png``, ``summary.json``,
-``snapshots.h5md`` for scenes with ``[snapshots]`` (H5MD particles, which MDAnalysis reads),
-the movie and stills for scenes with ``[render]``, and the checkpoints (``checkpoint.ckpt``
-and the one before, ``checkpoint.prev.ckpt``) that :func:`resume_run` goes on from
-(docs/checkpoints.md).
+``snapshots.h5md`` and/or ``snapshots.gsd`` for scenes with ``[snapshots]`` (H5MD particles,
+which MDAnalysis reads; GSD frames, which OVITO, freud and HOOMD read), the movie and stills for
+scenes with ``[render]``, and the checkpoints (``checkpoint.ckpt`` and the one before,
+``checkpoint.prev.ckpt``) that :func:`resume_run` goes on from (docs/checkpoints.md). The Python
+API (:mod:`granular.api`) and the command line run scenes alike: :func:`start_run`, then
+:func:`run_simulation`.
 """
 
 from __future__ import annotations
@@ -97,6 +99,35 @@ def state_from_checkpoint(ck: Checkpoint, scene: Scene):
                             orientation="state.orientation" in a)
 
 
+def snapshot_trigger(scene: Scene) -> AnyOf:
+    """The ``[snapshots]`` schedule: every so many collisions per particle and/or log-spaced in time."""
+    sn = scene.snapshots
+    parts = []
+    if sn.every_collisions_per_particle is not None:
+        parts.append(EveryCollisions(sn.every_collisions_per_particle))
+    if sn.points_per_decade is not None:
+        parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), sn.points_per_decade))
+    return AnyOf(tuple(parts))
+
+
+def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> list:
+    """``snapshots.h5md`` and/or ``snapshots.gsd`` (``[snapshots] format``), each a file of its own
+    (MDAnalysis reads an H5MD file's /observables by snapshot frame number); ``resume`` attaches
+    to the files of the run being resumed."""
+    fmt = scene.snapshots.format
+    observers = []
+    if fmt in ("h5md", "both"):
+        from .observers.snapshots import Snapshots
+
+        observers.append(Snapshots(out_dir / "snapshots.h5md", scene, snapshot_trigger(scene), scene.system.n,
+                                   resume=resume))
+    if fmt in ("gsd", "both"):
+        from .observers.gsd_snapshots import GSDSnapshots
+
+        observers.append(GSDSnapshots(out_dir / "snapshots.gsd", scene, snapshot_trigger(scene), resume=resume))
+    return observers
+
+
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
                      resume: Checkpoint | None = None):
     """State, engine and observers for a scene (Taichi must be initialised), with checkpoints
@@ -124,17 +155,7 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
         observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra,
                                    resume=again))
         if scene.snapshots is not None:
-            from .observers.snapshots import Snapshots
-
-            sn = scene.snapshots
-            parts = []
-            if sn.every_collisions_per_particle is not None:
-                parts.append(EveryCollisions(sn.every_collisions_per_particle))
-            if sn.points_per_decade is not None:
-                parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), sn.points_per_decade))
-            # a file of its own: MDAnalysis reads /observables by snapshot frame number
-            observers.append(Snapshots(out_dir / "snapshots.h5md", scene, AnyOf(tuple(parts)), scene.system.n,
-                                       resume=again))
+            observers.extend(snapshot_observers(scene, out_dir, resume=again))
         if scene.render is not None:
             from .render.observer import make_render_observers
 
@@ -223,8 +244,10 @@ def _finish(sim, out_dir: Path | None, quiet: bool) -> dict:
     return summary
 
 
-def _run_guarded(sim, out_dir: Path | None, quiet: bool) -> dict:
-    """Run and finish; a write fault becomes RunFailed with a line saying what is kept."""
+def run_simulation(sim, out_dir: Path | None, quiet: bool = False) -> dict:
+    """Run a simulation (from :func:`start_run` or :func:`build_simulation`) to its stop and
+    finish: summary.json and energy.png into ``out_dir``, the summary printed unless ``quiet``;
+    returns the summary. A write fault becomes RunFailed with a line saying what is kept."""
     try:
         sim.run()
         return _finish(sim, out_dir, quiet)
@@ -262,12 +285,12 @@ def _open_folder(out_dir: Path) -> SpaceReserve:
         raise RunFailed(f"cannot write into {out_dir}: {FAULT_ERRNOS.get(err.errno, err.strerror)}") from err
 
 
-def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet: bool = False,
-              overwrite: bool = False, stop: "StopRequest | None" = None) -> dict:
-    """Run a checked scene; write log.h5, energy.png, summary.json and checkpoints into
-    ``out_dir``. A folder that holds a run's outputs is refused (:class:`OutputsExist`) unless
-    ``overwrite``, which removes them first. ``stop``, set by a signal handler, ends the run at
-    its next stop with a checkpoint (simulation.Interrupted)."""
+def start_run(scene: Scene, out_dir: Path | None, progress: bool = False, overwrite: bool = False,
+              stop: "StopRequest | None" = None):
+    """The checks, the output folder and the simulation of a run of a checked scene, ready for
+    :func:`run_simulation`. A folder that holds a run's outputs is refused
+    (:class:`OutputsExist`) unless ``overwrite``, which removes them first. ``stop``, set by a
+    signal handler, ends the run at its next stop with a checkpoint (simulation.Interrupted)."""
     if out_dir is not None:
         out_dir = Path(out_dir)
         if overwrite:
@@ -287,7 +310,16 @@ def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet:
     sim.reserve = reserve
     if stop is not None:
         sim.stop_request = stop
-    return _run_guarded(sim, out_dir, quiet)
+    return sim
+
+
+def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet: bool = False,
+              overwrite: bool = False, stop: "StopRequest | None" = None) -> dict:
+    """Run a checked scene; write log.h5, energy.png, summary.json and checkpoints into
+    ``out_dir`` (see :func:`start_run`)."""
+    out_dir = None if out_dir is None else Path(out_dir)
+    return run_simulation(start_run(scene, out_dir, progress=progress, overwrite=overwrite, stop=stop),
+                          out_dir, quiet)
 
 
 RESUMABLE_SECTION = "run"
@@ -347,4 +379,4 @@ def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = Fa
     sim.reserve = _open_folder(out_dir)
     if stop is not None:
         sim.stop_request = stop
-    return _run_guarded(sim, out_dir, quiet)
+    return run_simulation(sim, out_dir, quiet)

@@ -1,13 +1,16 @@
 """Scenes: one TOML file parsed into frozen dataclasses, every field checked (see schema.py).
- Optional sections (``[snapshots]``,
-``[render]``) are ``None`` when the scene does not ask for them, so nothing is
-allocated or compiled for them.
+
+Optional sections (``[snapshots]``, ``[render]``) are ``None`` when the scene does not ask for
+them, so nothing is allocated or compiled for them. The shipped scenes are the package's
+``scenes/`` folder (the checkout's top-level ``scenes/`` in an editable install); every key is
+listed in the scene reference of the docs, which is generated from these dataclasses.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib.resources
 import math
 import tomllib
 import typing
@@ -20,7 +23,8 @@ from .lattice import lattice_cells
 from .render.settings import RenderSettings
 from .schema import SceneError, param, parse_section
 
-__all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene", "parse_section", "param"]
+__all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene", "shipped_scenes",
+           "SCENES_DIR", "DEFAULT_SCENE", "parse_section", "param"]
 
 
 # --------------------------------------------------------------------------- sections
@@ -71,8 +75,9 @@ class Initial:
 class Engine:
     """Which engine advances the state, and its accuracy settings."""
 
-    kind: str = param("edmd", choices=("edmd", "stepped"))
-    arch: str = param("cpu", choices=("cpu", "gpu"))
+    kind: str = param("edmd", choices=("edmd", "stepped"),
+                      doc="exact event-driven (edmd) or parallel time-stepped (stepped)")
+    arch: str = param("cpu", choices=("cpu", "gpu"), doc="where the kernels run (gpu: CUDA)")
     precision: str = param("f64", choices=("f64", "f32"), doc="stepped only; edmd is always f64")
     rescale_factor: float = param(
         1e4, lo=1.0, lo_open=True, hi=1e100,
@@ -87,8 +92,9 @@ class Engine:
 class Run:
     """When to stop: the first of the criteria given."""
 
-    until_time: float | None = param(None, lo=0.0, lo_open=True)
-    until_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True)
+    until_time: float | None = param(None, lo=0.0, lo_open=True, doc="stop at this physical time")
+    until_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True,
+                                                        doc="stop after this many collisions per particle")
     until_temperature_ratio: float | None = param(None, lo=0.0, hi=1.0, lo_open=True, hi_open=True,
                                                   doc="stop when T/T(0) falls below it")
 
@@ -97,18 +103,27 @@ class Run:
 class Log:
     """The energy log: log-spaced in time and at least once per collision per particle."""
 
-    points_per_decade: int = param(10, lo=1, hi=1000)
-    every_collisions_per_particle: float = param(1.0, lo=0.0, hi=1e6, lo_open=True)
+    points_per_decade: int = param(10, lo=1, hi=1000, doc="log-spaced points per decade of time")
+    every_collisions_per_particle: float = param(1.0, lo=0.0, hi=1e6, lo_open=True,
+                                                 doc="and a point at least this often")
     first_time: float = param(0.01, lo=0.0, lo_open=True,
                               doc="first log-spaced point, in initial Enskog mean free times")
 
 
+SNAPSHOT_FORMATS = ("h5md", "gsd", "both")
+
+
 @dataclass(frozen=True)
 class Snapshots:
-    """Particle snapshots in /particles/ (H5MD), on a schedule."""
+    """Particle snapshots on a schedule: ``snapshots.h5md`` (H5MD ``/particles/all``, f64) and/or
+    ``snapshots.gsd`` (HOOMD's GSD schema, single precision, for OVITO, freud and HOOMD)."""
 
-    every_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True)
-    points_per_decade: int | None = param(None, lo=1, hi=1000, doc="log-spaced in time")
+    every_collisions_per_particle: float | None = param(None, lo=0.0, lo_open=True,
+                                                        doc="a frame every so many collisions per particle")
+    points_per_decade: int | None = param(None, lo=1, hi=1000,
+                                          doc="frames log-spaced in time (from [log] first_time)")
+    format: str = param("h5md", choices=SNAPSHOT_FORMATS,
+                        doc="snapshots.h5md, snapshots.gsd, or both (the same frames)")
 
 
 @dataclass(frozen=True)
@@ -264,27 +279,57 @@ temperature_rotational = {R}
 """
 
 
-SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+def _shipped_scenes_dir() -> Path:
+    """The scenes shipped in the package (``granular/scenes`` in a wheel), else the top-level
+    ``scenes/`` of the checkout this module runs from (an editable install)."""
+    packaged = importlib.resources.files(__package__) / "scenes"
+    if packaged.is_dir():
+        return Path(str(packaged))
+    return Path(__file__).resolve().parent.parent / "scenes"
+
+
+SCENES_DIR = _shipped_scenes_dir()
 DEFAULT_SCENE = "fig1"
 
 
-def find_scene(spec: str | None) -> Path:
-    """A scene path, or a bare name looked up in ./scenes/ and the project's scenes/."""
-    spec = spec or DEFAULT_SCENE
+def summary_line(description: str) -> str:
+    """The first line of a scene's description (what ``granular scenes`` shows)."""
+    lines = description.strip().splitlines()
+    return lines[0].strip() if lines else ""
+
+
+def shipped_scenes() -> dict[str, Path]:
+    """The shipped scenes by name, sorted."""
+    return {p.stem: p for p in sorted(SCENES_DIR.glob("*.toml"))}
+
+
+def _unknown(spec: str) -> SceneError:
+    """One line: the nearest shipped name and the list of them."""
+    known = list(shipped_scenes())
+    near = difflib.get_close_matches(Path(spec).stem, known, n=1)
+    hint = f"did you mean '{near[0]}'? " if near else ""
+    return SceneError(f"no scene '{spec}': not a file, nor in ./scenes/ or the shipped scenes; {hint}"
+                      f"shipped scenes: {', '.join(known)}")
+
+
+def find_scene(spec: str | Path | None) -> Path:
+    """A scene path, or a bare name looked up in ./scenes/ and then in the shipped scenes."""
+    spec = str(spec or DEFAULT_SCENE)
     path = Path(spec)
     if path.is_file():
         return path
+    if path.suffix == ".toml" and len(path.parts) > 1:  # a path that is not there: no look-up
+        raise _unknown(spec)
+    name = path.stem if path.suffix == ".toml" else spec
     for folder in (Path.cwd() / "scenes", SCENES_DIR):
-        candidate = folder / (path.name if path.suffix == ".toml" else f"{spec}.toml")
+        candidate = folder / f"{name}.toml"
         if candidate.is_file():
             return candidate
-    known = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
-    near = difflib.get_close_matches(path.stem, known, n=1)
-    hint = f"; did you mean '{near[0]}'?" if near else f"; shipped scenes: {', '.join(known)}"
-    raise SceneError(f"no scene file '{spec}'{hint}")
+    raise _unknown(spec)
 
 
-def load_scene(spec: str | None, overrides: typing.Sequence[str] = ()) -> Scene:
-    """Find, read and check a scene (see :func:`find_scene`)."""
+def load_scene(spec: str | Path | None, overrides: typing.Sequence[str] = ()) -> Scene:
+    """Find, read and check a scene (see :func:`find_scene`); ``overrides`` are
+    'section.key=value' strings."""
     path = find_scene(spec)
     return load_scene_text(path.read_text(), path.stem, overrides)

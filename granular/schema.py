@@ -12,7 +12,7 @@ import dataclasses
 import difflib
 import math
 import typing
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Any
 
 
@@ -26,6 +26,61 @@ def param(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: fl
     """A scene field with its allowed range (closed unless ``*_open``) or choices."""
     meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices, doc=doc)
     return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class FieldInfo:
+    """One key of a section as the scene reference shows it: ``default`` is None for a required
+    key, "" for one absent by default, else TOML; ``allowed`` the range as error messages give it
+    ("" for none) and ``choices`` the allowed values as TOML (empty for a range)."""
+
+    name: str
+    type: str
+    default: str | None
+    allowed: str
+    choices: tuple[str, ...]
+    doc: str
+
+
+def _type_text(hint: Any) -> str:
+    args = typing.get_args(hint)
+    if type(None) in args:
+        return _type_text(next(a for a in args if a is not type(None))) + ", optional"
+    if typing.get_origin(hint) is tuple:
+        return "list of " + {"integer": "integers", "number": "numbers", "string": "strings"}.get(
+            _type_text(args[0]), _type_text(args[0]))
+    return {int: "integer", float: "number", str: "string", bool: "true or false"}[hint]
+
+
+def toml_text(value: Any) -> str:
+    """A default value as it would be written in TOML ("" for None: the key left out)."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(toml_text(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def field_reference(cls: type) -> list[FieldInfo]:
+    """Every key of the section dataclass ``cls`` with its type, default, allowed values and doc."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        choices = meta.get("choices")
+        has_range = choices is None and (meta.get("lo") is not None or meta.get("hi") is not None)
+        out.append(FieldInfo(
+            name=f.name, type=_type_text(hints[f.name]),
+            default=None if f.default is dataclasses.MISSING else toml_text(f.default),
+            allowed=_range_text(meta) if has_range else "",
+            choices=tuple(toml_text(c) for c in choices or ()), doc=meta.get("doc", "")))
+    return out
 
 
 def _range_text(meta: dict) -> str:

@@ -8,6 +8,7 @@ from .base import CollapseError, Engine
 
 __all__ = ["Engine", "CollapseError", "make_engine", "ENGINE_KINDS"]
 
+#: the engine kinds a scene can name (``[engine] kind``)
 ENGINE_KINDS = ("edmd", "stepped")
 
 

@@ -16,13 +16,14 @@ Particle values are chunked one frame per chunk; the file is flushed after each 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..triggers import Trigger
 from .base import Observer
-from .h5md import H5MDFile, TimeSeries, _STR, truncate_series
+from .h5md import H5MDFile, TimeSeries, _STR, open_for_reading, read_series, truncate_series
 
 GROUP = "all"
 
@@ -35,6 +36,41 @@ def wrap(position: np.ndarray, box_length: float) -> np.ndarray:
     """Positions in [0, L), also for round-off (np.mod(-1e-18, L) == L)."""
     p = np.mod(position, box_length)
     return np.where(p >= box_length, p - box_length, p)
+
+
+@dataclass(frozen=True)
+class SnapshotFrames:
+    """Every frame of a snapshot file (H5MD or GSD) as f64 arrays in physical units: ``step``
+    (cumulative collisions) and ``time`` (frames,), ``box_length`` (frames,), ``position`` in
+    [0, L), ``velocity`` and ``angular_velocity`` (frames, N, 3), ``orientation`` (frames, N, 4)
+    w-x-y-z or None."""
+
+    step: np.ndarray
+    time: np.ndarray
+    box_length: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    orientation: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+
+def read_h5md_snapshots(path: Path | str) -> SnapshotFrames:
+    """Every frame of a ``snapshots.h5md`` (also one a run is still writing: the frames
+    complete in every element)."""
+    with open_for_reading(path) as f:
+        g = f[f"particles/{GROUP}"]
+        parts = {name: read_series(g[name]) for name in ("position", "velocity", "angular_velocity")}
+        parts["box_length"] = read_series(g["box/edges"])
+        if "orientation" in g:
+            parts["orientation"] = read_series(g["orientation"])
+    n = min(len(v[2]) for v in parts.values())
+    step, time, _ = parts["position"]
+    values = {name: v[2][:n] for name, v in parts.items()}
+    values["box_length"] = values["box_length"][:, 0]
+    return SnapshotFrames(step=step[:n], time=time[:n], **values)
 
 
 class Snapshots(Observer):

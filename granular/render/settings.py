@@ -50,7 +50,7 @@ class RenderSettings:
     still_times: tuple[float, ...] = param((), lo=0.0, doc="physical times of extra PNG stills")
     still_every: int = param(0, lo=0, hi=10**9, doc="also write every Nth movie frame as PNG (0: never)")
     # -- camera
-    projection: str = param("perspective", choices=("perspective", "orthographic"))
+    projection: str = param("perspective", choices=("perspective", "orthographic"), doc="camera projection")
     camera_target: tuple[float, ...] = param((0.5, 0.5, 0.5), lo=-10.0, hi=10.0,
                                              doc="point looked at, in box lengths")
     camera_position: tuple[float, ...] | None = param(None, lo=-100.0, hi=100.0,
@@ -64,7 +64,9 @@ class RenderSettings:
                                  doc="azimuth turned over the movie (per frame: / expected_frames)")
     expected_frames: int = param(1800, lo=1, hi=10**7, doc="frames the orbit is spread over")
     # -- what is drawn
-    colouring: str = param("spin_direction", choices=COLOURINGS)
+    colouring: str = param("spin_direction", choices=COLOURINGS,
+                           doc="in that order: spin direction (brightness |w| / w_rms), |w| / w_rms, "
+                               "E_rot / <E_rot>, w . view / w_rms, local density, one colour")
     colour_map: str | None = param(None, choices=COLOUR_MAPS, doc="for the colour-map colourings")
     colour_range: float | None = param(None, lo=0.0, lo_open=True,
                                        doc="upper end of the colour scale (relative to rms/mean)")
@@ -75,10 +77,10 @@ class RenderSettings:
     slab_centre: float = param(0.5, lo=0.0, hi=1.0, doc="slab centre along its axis, in box lengths")
     density_cell: float = param(1.5, lo=0.5, hi=100.0,
                                 doc="density colouring: cell edge (diameters); density over 3^3 cells")
-    box_outline: bool = param(True)
+    box_outline: bool = param(True, doc="draw the edges of the box")
     depth_cue: float = param(0.55, lo=0.0, hi=1.0, doc="how far spheres fade towards the background")
-    legend: bool = param(True)
-    caption: bool = param(True)
+    legend: bool = param(True, doc="the colour key (wheel or bar)")
+    caption: bool = param(True, doc="title, time, collisions per particle, T, R, R/T and theory")
     inset_plot: bool = param(True, doc="small log-log plot of T and R up to the current frame")
     title: str | None = param(None, doc="first caption line (default: scene name and e, beta)")
 

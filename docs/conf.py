@@ -1,0 +1,33 @@
+"""Sphinx configuration: MyST Markdown pages, the API from the docstrings (autodoc), and the
+scene reference generated from the schema at build time (_ext/scene_reference.py).
+
+Build: ``pip install -e '.[docs]' && python -m sphinx -W -b html docs docs/_build/html``.
+"""
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # the checkout's granular, also when it is not installed
+sys.path.insert(0, str(HERE / "_ext"))
+
+from granular import __version__  # noqa: E402
+
+project = "granular"
+author = "the granular authors"
+release = version = __version__
+
+extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.mathjax", "scene_reference"]
+source_suffix = {".md": "markdown"}
+myst_enable_extensions = ["dollarmath"]
+myst_heading_anchors = 3
+exclude_patterns = ["_build", "_ext", "examples", "README.md"]
+# index.md ends its toctree with a glob for pages added later; it may match none
+suppress_warnings = ["toc.empty_glob"]
+
+autodoc_member_order = "bysource"
+autodoc_default_options = {"show-inheritance": True}
+autodoc_typehints = "signature"
+
+html_theme = "alabaster"
+html_title = f"granular {version}"

@@ -1,0 +1,89 @@
+"""The docs: built by Sphinx with -W (every page, the scene reference generated from the schema,
+the API from the docstrings), and the tutorial's examples, run as the tutorial prints them."""
+
+import html
+import re
+import runpy
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from granular.scene import OPTIONAL_SECTIONS, SECTIONS, shipped_scenes
+from granular.schema import field_reference
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+
+
+def _cells(row: str) -> list[str]:
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row, flags=re.S)
+    return [html.unescape(re.sub(r"<[^>]+>", "", c)).strip().replace("\u2019", "'").replace("\u2018", "'")
+            for c in cells]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("docs")
+    result = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q", "-E",
+                             "-d", str(out / "doctrees"), str(DOCS), str(out / "html")],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return out / "html"
+
+
+def test_every_page_is_built(built):
+    for page in DOCS.glob("*.md"):
+        assert (built / f"{page.stem}.html").is_file(), page.name
+    index = (built / "index.html").read_text()
+    for page in DOCS.glob("*.md"):  # in the toctree, the glob included
+        assert page.stem == "index" or f'href="{page.stem}.html"' in index, page.name
+
+
+def test_scene_reference_is_every_key_of_the_schema(built):
+    text = (built / "scenes.html").read_text()
+    for key, cls in {**SECTIONS, **OPTIONAL_SECTIONS}.items():
+        section = re.search(rf'<section id="{key}">(.*?)</table>', text, flags=re.S)
+        assert section, key
+        rows = [_cells(r) for r in re.findall(r"<tr[^>]*>(.*?)</tr>", section.group(1), flags=re.S)]
+        rows = [r for r in rows if r]  # the header row has <th> cells
+        fields = field_reference(cls)
+        assert [r[0] for r in rows] == [f.name for f in fields], key
+        for row, f in zip(rows, fields):
+            default = "required" if f.default is None else (f.default or "absent")
+            allowed = ("one of " + ", ".join(f.choices)) if f.choices else f.allowed
+            assert row[1:] == [f.type, default, allowed, f.doc.replace("\u2019", "'")], (key, row)
+    for name in shipped_scenes():
+        assert f'<section id="{name.replace("_", "-")}">' in text, name
+
+
+def test_api_pages_document_the_public_modules(built):
+    text = (built / "api.html").read_text()
+    for name in ("granular.api.simulate", "granular.api.load_scene", "granular.api.make_simulation",
+                 "granular.api.read_snapshots", "granular.api.RunResult", "granular.scene.Scene",
+                 "granular.theory.asymptotic_ratio", "granular.collision.resolve_numpy",
+                 "granular.simulation.Simulation", "granular.triggers.LogSpacedTime",
+                 "granular.engines.make_engine", "granular.engines.base.Engine.advance",
+                 "granular.observers.energy_log.read_energy_log",
+                 "granular.observers.gsd_snapshots.read_gsd_snapshots"):
+        assert f'id="{name}"' in text, name
+
+
+def test_tutorial_examples_run(tmp_path, monkeypatch, capsys):
+    """docs/examples/*.py in the tutorial's order, in a fresh folder, in this process (Taichi on
+    the CPU, as conftest starts it)."""
+    monkeypatch.chdir(tmp_path)
+    for name in ("first_run", "read_log", "read_snapshots"):
+        runpy.run_path(str(DOCS / "examples" / f"{name}.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "fig1: stopped at until_time, t = 5000" in out
+    assert re.search(r"R/T = 1[56]\.\d+; the asymptotic ratio of the theory is 17\.3825", out)
+    assert "scene fig1 with ['system.n=4000'" in out
+    assert {"log.h5", "energy.png", "summary.json", "snapshots.h5md", "snapshots.gsd"} <= \
+        {p.name for p in (tmp_path / "tutorial-run").iterdir()}
+    mda, fr = (float(x) for x in re.findall(r"g\(r\) at the last frame, just beyond contact: ([\d.]+)", out))
+    assert abs(mda - fr) < 0.01  # two libraries, two files, one g(r)
+    examples = {p.stem for p in (DOCS / "examples").glob("*.py")}
+    tutorial = (DOCS / "tutorial.md").read_text()
+    assert examples == set(re.findall(r"literalinclude\} examples/(\w+)\.py", tutorial))

@@ -1,0 +1,167 @@
+"""GSD snapshots from real runs, read back with gsd.hoomd and compared with the state: HOOMD's box
+and angular-momentum conventions (checked against the free rotation between frames), frames a
+reader sees while the run goes on, and the same frames as the H5MD file."""
+
+import gsd.hoomd
+import numpy as np
+import pytest
+
+import granular
+from granular.engines import make_engine
+from granular.initial import make_initial_state
+from granular.observers.base import Observer
+from granular.observers.gsd_snapshots import GSDSnapshots
+from granular.run import snapshot_trigger
+from granular.simulation import Simulation
+
+from conftest import make_scene
+
+EVERY = 0.05  # collisions per particle between frames: most spheres do not collide in between
+
+
+def quat_mul(a, b):
+    """Hamilton product (w, x, y, z), written out (independent of the package's)."""
+    w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+
+
+def rotation_matrix(q):
+    """The rotation of unit quaternions q (..., 4): body frame to space frame."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def body_spin_from_angmom(q, P, inertia):
+    """HOOMD's definition: S = Im(q* P) / 2 is the angular momentum in the body frame."""
+    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+    return 0.5 * quat_mul(conj, P)[..., 1:] / inertia
+
+
+def periodic_difference(a, b, L):
+    d = a - b
+    return np.abs(d - L * np.round(d / L))
+
+
+class FramesSeen(Observer):
+    """After each GSD frame, opens the file with a second reader (the writer still open, as in a
+    run that is killed) and records how many frames it holds."""
+
+    def __init__(self, path, trigger):
+        self.path, self.trigger, self.seen = path, trigger, []
+
+    def observe(self, sim):
+        with gsd.hoomd.open(str(self.path), mode="r") as f:
+            self.seen.append(len(f))
+
+
+@pytest.fixture(scope="module")
+def run_with_orientations(tmp_path_factory):
+    """A real edmd run with orientations (as a scene with orientation markers keeps them)."""
+    path = tmp_path_factory.mktemp("gsd") / "snapshots.gsd"
+    scene = make_scene(n=500, phi=0.05, e=0.8, beta=0.3, until="until_collisions_per_particle = 0.6",
+                       overrides=[f"snapshots.every_collisions_per_particle={EVERY}", "snapshots.format=gsd"])
+    state = make_initial_state(scene, orientation=True)
+    engine = make_engine(scene.engine.kind, state, scene)
+    seen = FramesSeen(path, snapshot_trigger(scene))
+    sim = Simulation(scene=scene, state=state, engine=engine,
+                     observers=[GSDSnapshots(path, scene, snapshot_trigger(scene)), seen])
+    sim.run()
+    with gsd.hoomd.open(str(path), mode="r") as f:
+        frames = list(f)
+    return sim, frames, seen.seen
+
+
+def test_last_frame_is_the_state_in_hoomds_conventions(run_with_orientations):
+    sim, frames, _ = run_with_orientations
+    state, frame, obs = sim.state, frames[-1], sim.observables()
+    L, k = state.box_length, sim.scene.system.inertia_factor
+    assert frame.configuration.step == obs["collisions"]
+    assert frame.log["granular/time"][0] == pytest.approx(obs["time"], rel=1e-14)
+    np.testing.assert_allclose(frame.configuration.box, [L, L, L, 0, 0, 0], rtol=1e-7)
+    p = frame.particles
+    assert p.N == state.n and p.types == ["sphere"] and np.all(p.typeid == 0)
+    assert p.type_shapes == [{"type": "Sphere", "diameter": 1.0}]
+    np.testing.assert_array_equal(p.mass, 1.0)
+    np.testing.assert_array_equal(p.diameter, 1.0)
+    np.testing.assert_allclose(p.moment_inertia, k / 4, rtol=1e-7)
+    # HOOMD's box is [-L/2, L/2); the state's positions are in [0, L)
+    assert p.position.dtype == np.float32 and p.position.min() >= -L / 2 and p.position.max() < L / 2
+    assert periodic_difference(p.position + L / 2, state.wrapped_position(), L).max() < 1e-5
+    np.testing.assert_allclose(p.velocity, state.physical_velocity(), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(p.orientation, state.orientation.to_numpy(), atol=1e-7)
+    spin = state.physical_spin()
+    np.testing.assert_allclose(frame.log["particles/angular_velocity"], spin, rtol=1e-6, atol=1e-7)
+    # angmom, decoded with HOOMD's formula, is the spin in the body frame
+    w_body = body_spin_from_angmom(p.orientation.astype(np.float64), p.angmom.astype(np.float64), k / 4)
+    w_space = np.einsum("nij,nj->ni", rotation_matrix(p.orientation.astype(np.float64)), w_body)
+    np.testing.assert_allclose(w_space, spin, rtol=1e-5, atol=1e-6 * np.abs(spin).max())
+
+
+def test_orientations_turn_as_hoomd_integrates_them(run_with_orientations):
+    """Between two frames a sphere that did not collide turns freely: HOOMD's kinematics,
+    dq/dt = q (0, w_body) / 2 with w_body from angmom, carries frame k's orientation into
+    frame k+1's. (The opposite convention, q taken as space to body, fails this.)"""
+    sim, frames, _ = run_with_orientations
+    inertia = sim.scene.system.inertia_factor / 4
+    checked = 0
+    for a, b in zip(frames[1:-1], frames[2:]):
+        dt = b.log["granular/time"][0] - a.log["granular/time"][0]
+        free = np.all(a.log["particles/angular_velocity"] == b.log["particles/angular_velocity"], axis=1)
+        q = a.particles.orientation[free].astype(np.float64)
+        w_body = body_spin_from_angmom(q, a.particles.angmom[free].astype(np.float64), inertia)
+        omega = np.linalg.norm(w_body, axis=1, keepdims=True)
+        half = 0.5 * omega * dt
+        turn = np.concatenate([np.cos(half), np.sin(half) * w_body / np.where(omega > 0, omega, 1)], axis=1)
+        predicted = quat_mul(q, turn)
+        got = b.particles.orientation[free].astype(np.float64)
+        assert np.median(half) > 0.02  # the spheres turn visibly between frames
+        err = np.minimum(np.abs(predicted - got).max(axis=1), np.abs(predicted + got).max(axis=1))
+        assert err.max() < 2e-5, err.max()
+        checked += free.sum()
+    assert checked > 0.8 * sim.state.n * (len(frames) - 3)
+
+
+def test_every_frame_is_readable_while_the_run_goes_on(run_with_orientations):
+    sim, frames, seen = run_with_orientations
+    assert len(frames) >= 12  # t = 0, every 0.05 collisions per particle to 0.6, the end
+    assert seen == list(range(1, len(frames) + 1))[:len(seen)] and len(seen) >= len(frames) - 1
+    steps = [f.configuration.step for f in frames]
+    assert steps == sorted(steps) and steps[0] == 0
+
+
+def test_both_formats_hold_the_same_frames(tmp_path):
+    """A scene with format = "both", run as granular run runs it: snapshots.h5md and
+    snapshots.gsd hold the same frames (the GSD file in single precision)."""
+    scene = make_scene(n=300, overrides=["snapshots.every_collisions_per_particle=1.0", "snapshots.format=both"])
+    result = granular.simulate(scene, out=tmp_path)
+    h5md = granular.read_snapshots(tmp_path / "snapshots.h5md")
+    gsd_frames = granular.read_snapshots(tmp_path / "snapshots.gsd")
+    assert len(h5md) == len(gsd_frames) == 6  # s = 0, 1, ..., 5 (the end)
+    np.testing.assert_array_equal(h5md.step, gsd_frames.step)
+    np.testing.assert_array_equal(h5md.time, gsd_frames.time)
+    L = h5md.box_length[0]
+    np.testing.assert_allclose(gsd_frames.box_length, L, rtol=1e-7)
+    assert periodic_difference(h5md.position, gsd_frames.position, L).max() < 1e-5
+    for key in ("velocity", "angular_velocity"):
+        np.testing.assert_allclose(getattr(gsd_frames, key), getattr(h5md, key), rtol=1e-6, atol=1e-6)
+    assert h5md.orientation is None and gsd_frames.orientation is None
+    np.testing.assert_allclose(gsd_frames.angular_velocity[-1], result.simulation.state.physical_spin(),
+                               rtol=1e-6, atol=1e-6)
+    assert result.snapshots().step.tolist() == h5md.step.tolist()
+
+
+def test_gsd_alone_and_a_bad_format(tmp_path):
+    scene = make_scene(n=300, until="until_collisions_per_particle = 1.0",
+                       overrides=["snapshots.every_collisions_per_particle=0.5", "snapshots.format=gsd"])
+    granular.simulate(scene, out=tmp_path)
+    assert (tmp_path / "snapshots.gsd").is_file() and not (tmp_path / "snapshots.h5md").exists()
+    with pytest.raises(granular.SceneError, match=r"snapshots.format = 'xyz' is not allowed: one of 'h5md', "
+                                                  r"'gsd', 'both'"):
+        make_scene(overrides=["snapshots.every_collisions_per_particle=1", "snapshots.format=xyz"])
