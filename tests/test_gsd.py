@@ -13,6 +13,7 @@ from granular.observers.base import Observer
 from granular.observers.gsd_snapshots import GSDSnapshots
 from granular.run import snapshot_trigger
 from granular.simulation import Simulation
+from granular.triggers import EveryCollisions
 
 from conftest import make_scene
 
@@ -165,3 +166,42 @@ def test_gsd_alone_and_a_bad_format(tmp_path):
     with pytest.raises(granular.SceneError, match=r"snapshots.format = 'xyz' is not allowed: one of 'h5md', "
                                                   r"'gsd', 'both'"):
         make_scene(overrides=["snapshots.every_collisions_per_particle=1", "snapshots.format=xyz"])
+
+
+class Crash(Observer):
+    """Stops the run with an error at the first stop past ``at`` collisions per particle, as a
+    kill would: after a checkpoint, with frames written since."""
+
+    checkpointed = False
+    needs_state = False  # a reader: its stops leave the spheres where they are
+
+    def __init__(self, at: float):
+        self.at, self.trigger = at, EveryCollisions(0.05)
+
+    def observe(self, sim):
+        if sim.engine.collisions_per_particle >= self.at:
+            raise RuntimeError("crash")
+
+
+def test_a_resumed_run_cuts_the_gsd_file_back_and_ends_with_the_same_frames(tmp_path):
+    """A run stopped between checkpoints and resumed (granular resume) writes the frames of the
+    run that was never stopped, bit for bit, in both files."""
+    from granular.run import resume_run
+
+    overrides = ["snapshots.every_collisions_per_particle=0.25", "snapshots.format=both",
+                 "checkpoint.every_collisions_per_particle=1.0"]
+    scene = make_scene(n=300, until="until_collisions_per_particle = 4.0", overrides=overrides)
+    granular.simulate(scene, out=tmp_path / "straight")
+    sim = granular.make_simulation(scene, tmp_path / "stopped")
+    sim.observers.append(Crash(at=2.6))
+    with pytest.raises(RuntimeError, match="crash"):
+        sim.run()
+    stopped = granular.read_snapshots(tmp_path / "stopped" / "snapshots.gsd")
+    assert stopped.step[-1] == 2.5 * 150  # frames after the checkpoint at s = 2, to be cut
+    assert resume_run(tmp_path / "stopped", quiet=True) is not None
+    for name in ("snapshots.gsd", "snapshots.h5md"):
+        a = granular.read_snapshots(tmp_path / "straight" / name)
+        b = granular.read_snapshots(tmp_path / "stopped" / name)
+        assert len(a) == len(b) == 17, name  # s = 0, 0.25, ..., 4
+        for key in ("step", "time", "box_length", "position", "velocity", "angular_velocity"):
+            assert np.array_equal(getattr(a, key), getattr(b, key)), (name, key)

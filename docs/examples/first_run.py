@@ -12,7 +12,7 @@ scene = granular.load_scene("fig1", {
     "run.until_time": 5000.0,      # and runs to t = 5e4
     "snapshots": {"every_collisions_per_particle": 10.0, "format": "both"},
 })
-result = granular.simulate(scene, out="tutorial-run")
+result = granular.simulate(scene, out="tutorial-run", overwrite=True)  # replaces an earlier run's files
 
 s = result.summary
 print(f"{s['scene']}: stopped at {s['stop_reason']}, t = {s['time']:.4g}, "
