@@ -10,6 +10,7 @@ import pytest
 
 import granular
 from granular.api import override_strings
+from granular.outputs import OutputsExist
 
 from conftest import make_scene, scene_text
 
@@ -83,6 +84,8 @@ def test_simulate_writes_what_granular_run_writes(tmp_path):
                                   granular.read_log(tmp_path / "out" / "log.h5")["temperature_translational"])
     with pytest.raises(FileNotFoundError, match="no \\[snapshots\\] section"):
         result.snapshots()
+    with pytest.raises(OutputsExist, match="already holds a run's outputs"):  # refused before it runs
+        granular.simulate(path, out=tmp_path / "out")
 
 
 def test_a_simulation_built_and_run_by_hand_is_the_same_run():
