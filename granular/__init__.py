@@ -1,7 +1,7 @@
 """granular: inelastic rough hard spheres after Huthmann & Zippelius, PRE 56, R6275 (1997).
 
 The Python API (:mod:`granular.api`) is re-exported here: :func:`load_scene`, :func:`simulate`,
-:func:`make_simulation`, :func:`scenes`, :func:`read_log`, :func:`read_snapshots`. The modules
+:func:`make_simulation`, :func:`resume`, :func:`scenes`, :func:`read_log`, :func:`read_snapshots`. The modules
 behind it are reachable as attributes, imported when first touched (``granular.theory``,
 ``granular.engines``, ``granular.collision``, ...), so importing the package imports no Taichi.
 The model is in docs/model.md, the layout in docs/design.md.
@@ -11,15 +11,15 @@ import importlib
 
 __version__ = "0.1.0"
 
-from .api import (RunResult, load_scene, make_simulation, read_log, read_snapshots, scenes,  # noqa: E402
-                  simulate)
+from .api import (RunResult, load_scene, make_simulation, read_log, read_snapshots, resume,  # noqa: E402
+                  scenes, simulate)
 from .scene import Scene, SceneError  # noqa: E402
 
-SUBMODULES = ("api", "collision", "engines", "initial", "observers", "render", "run", "scene", "schema",
-              "simulation", "state", "theory", "triggers", "validation")
+SUBMODULES = ("api", "checkpoint", "collision", "engines", "initial", "observers", "outputs", "render", "run",
+              "scene", "schema", "simulation", "state", "theory", "triggers", "validation")
 
 __all__ = ["__version__", "RunResult", "Scene", "SceneError", "load_scene", "make_simulation", "read_log",
-           "read_snapshots", "scenes", "simulate", *SUBMODULES]
+           "read_snapshots", "resume", "scenes", "simulate", *SUBMODULES]
 
 
 def __getattr__(name: str):

@@ -34,8 +34,8 @@ if TYPE_CHECKING:
     from .observers.snapshots import SnapshotFrames
     from .simulation import Simulation, StopRequest
 
-__all__ = ["Overrides", "RunResult", "scenes", "load_scene", "make_simulation", "simulate", "read_log",
-           "read_snapshots"]
+__all__ = ["Overrides", "RunResult", "scenes", "load_scene", "make_simulation", "simulate", "resume",
+           "read_log", "read_snapshots"]
 
 Overrides = Union[Mapping[str, Any], Sequence[str], str]
 
@@ -160,6 +160,25 @@ def simulate(scene: str | Path | Scene | None = None, out: str | Path | None = N
     scene = load_scene(scene, overrides)
     out_dir = None if out is None else Path(out)
     sim = start_run(scene, out_dir, progress=progress, overwrite=overwrite, stop=stop)
+    summary = run_simulation(sim, out_dir, quiet=quiet)
+    return RunResult(scene=sim.scene, out=out_dir, summary=summary, simulation=sim)
+
+
+def resume(out: str | Path, overrides: Overrides = (), *, progress: bool = False, quiet: bool = True,
+           stop: "StopRequest | None" = None, warn=None) -> RunResult | None:
+    """Go on with the run in ``out`` from its last good checkpoint, as ``granular resume`` does
+    (docs/checkpoints.md): to its scene's stop, or to a later one given as ``[run]`` overrides
+    (``{"run.until_time": 1e5}``); the log, snapshots and movie go on where the checkpoint left
+    them, and the run ends bit for bit where the uninterrupted run would have. Returns None when
+    the run is already complete at that stop. ``warn`` takes the one-line notes (a checkpoint
+    refused and the previous one used). A checkpoint is written at the scene's cadence and at the
+    end; ``RunResult.simulation.checkpoint()`` writes one at once."""
+    from .run import run_simulation, start_resume
+
+    out_dir = Path(out)
+    sim = start_resume(out_dir, override_strings(overrides), progress=progress, warn=warn, stop=stop)
+    if sim is None:
+        return None
     summary = run_simulation(sim, out_dir, quiet=quiet)
     return RunResult(scene=sim.scene, out=out_dir, summary=summary, simulation=sim)
 

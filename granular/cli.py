@@ -121,14 +121,14 @@ def _run(args) -> int:
 
 
 def _resume(args) -> int:
-    from .run import resume_run
+    from .api import resume
 
     stop = _stop_on_signals()
 
     def job():
-        summary = resume_run(args.folder, args.overrides, progress=not args.quiet, quiet=args.quiet,
-                             warn=lambda line: print(f"granular: {line}", file=sys.stderr), stop=stop)
-        if summary is None:
+        result = resume(args.folder, args.overrides, progress=not args.quiet, quiet=args.quiet, stop=stop,
+                        warn=lambda line: print(f"granular: {line}", file=sys.stderr))
+        if result is None:
             print(f"granular: the run in {args.folder} is complete at its stop; give a later one with "
                   f"--set run.KEY=VALUE", file=sys.stderr)
 

@@ -18,6 +18,7 @@ import math
 import platform
 import sys
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__, theory
@@ -332,11 +333,13 @@ def _same_scene(a: Scene, b: Scene) -> bool:
     return all(ra[k] == rb[k] for k in ra if k not in skip)
 
 
-def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = False,
-               quiet: bool = False, warn=None, stop: "StopRequest | None" = None) -> dict | None:
-    """Go on with the run in ``out_dir`` from its last good checkpoint, to its scene's stop or to
-    a later one given as ``run.KEY=VALUE`` overrides; returns the summary, or None when the run
-    is already complete at that stop (nothing is written then).
+def start_resume(out_dir: Path, run_overrides: Sequence[str] = (), progress: bool = False, warn=None,
+                 stop: "StopRequest | None" = None):
+    """The simulation that goes on with the run in ``out_dir`` from its last good checkpoint, to
+    its scene's stop or to a later one given as ``run.KEY=VALUE`` overrides, ready for
+    :func:`run_simulation`; None when the run is already complete at that stop (nothing is
+    written then). A run killed before its first checkpoint starts again from its beginning.
+    ``warn`` takes the one-line notes (a checkpoint refused, the fallback used).
 
     Refused (SceneError): an override outside [run]. Refused (CheckpointError): a folder without
     a usable checkpoint, a checkpoint of another program version, or one whose scene is not the
@@ -362,7 +365,7 @@ def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = Fa
         scene = load_scene_text(toml, name, [*overrides, *run_overrides])
         if warn is not None:
             warn(f"{out_dir} holds no checkpoint yet: the run starts again from its beginning")
-        return run_scene(scene, out_dir, progress=progress, quiet=quiet, overwrite=True, stop=stop)
+        return start_run(scene, out_dir, progress=progress, overwrite=True, stop=stop)
     h = ck.header
     scene = load_scene_text(h["scene_toml"], h["scene_name"], [*h["overrides"], *run_overrides])
     if log.exists():
@@ -379,4 +382,12 @@ def resume_run(out_dir: Path, run_overrides: list[str] = (), progress: bool = Fa
     sim.reserve = _open_folder(out_dir)
     if stop is not None:
         sim.stop_request = stop
-    return run_simulation(sim, out_dir, quiet)
+    return sim
+
+
+def resume_run(out_dir: Path, run_overrides: Sequence[str] = (), progress: bool = False,
+               quiet: bool = False, warn=None, stop: "StopRequest | None" = None) -> dict | None:
+    """Go on with the run in ``out_dir`` (see :func:`start_resume`); returns the summary, or None
+    when the run is already complete at its stop."""
+    sim = start_resume(out_dir, run_overrides, progress=progress, warn=warn, stop=stop)
+    return None if sim is None else run_simulation(sim, Path(out_dir), quiet)

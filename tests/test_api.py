@@ -99,3 +99,19 @@ def test_a_simulation_built_and_run_by_hand_is_the_same_run():
     for key in ("collisions", "temperature_translational", "temperature_rotational"):
         assert sim.observables()[key] == result.observables()[key]
     np.testing.assert_array_equal(sim.state.physical_spin(), result.simulation.state.physical_spin())
+
+
+def test_resume_goes_on_from_the_checkpoint(tmp_path):
+    """A run stopped at its scene's stop goes on with ``granular.resume`` to a later one; a run
+    complete at its stop gives None; a checkpoint can be written at once."""
+    scene = make_scene(n=400, until="until_collisions_per_particle = 2.0")
+    first = granular.simulate(scene, out=tmp_path / "r")
+    assert first.simulation.checkpoint() == tmp_path / "r" / "checkpoint.ckpt"
+    assert granular.resume(tmp_path / "r") is None
+    more = granular.resume(tmp_path / "r", {"run.until_collisions_per_particle": 4.0})
+    assert more.summary["collisions_per_particle"] >= 4.0
+    assert more.summary["collisions"] > first.summary["collisions"]
+    log = more.log()
+    assert np.all(np.diff(log["time"]) > 0) and log["collisions_per_particle"][-1] >= 4.0
+    with pytest.raises(granular.SceneError, match="only the stop"):
+        granular.resume(tmp_path / "r", {"system.n": 500})

@@ -131,9 +131,9 @@ class EnergyLog(Observer):
                 h5.release()
 
     def checkpoint(self) -> dict:
-        self.h5.sync()
-        return {**super().checkpoint(), "rows": len(self.clock) if self.clock is not None else 0,
-                "points": self.points}
+        if self.h5 is not None:  # (a closed file is complete on disk)
+            self.h5.sync()
+        return {**super().checkpoint(), "rows": self.points}
 
     def restore(self, state: dict) -> None:
         """The trigger back, the rows written after the checkpoint cut, every series attached."""
@@ -145,7 +145,7 @@ class EnergyLog(Observer):
                 ts = TimeSeries(series_group, clock=self.clock)
                 self.clock = ts.clock
                 self.series[name] = ts
-        self.points = state["points"]
+        self.points = state["rows"]
         self.h5.flush()
 
 

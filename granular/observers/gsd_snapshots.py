@@ -169,8 +169,9 @@ class GSDSnapshots(Observer):
                     cut_frames(self.path, self._rollback)
 
     def checkpoint(self) -> dict:
-        self.file.flush()
-        _fsync(self.path)
+        if self.file is not None:  # (a closed file is complete on disk)
+            self.file.flush()
+            _fsync(self.path)
         return {**super().checkpoint(), "frames": self.frames}
 
     def restore(self, state: dict) -> None:

@@ -151,7 +151,8 @@ class Snapshots(Observer):
                 h5.release()
 
     def checkpoint(self) -> dict:
-        self.h5.sync()
+        if self.h5 is not None:  # (a closed file is complete on disk)
+            self.h5.sync()
         return {**super().checkpoint(), "frames": self.frames}
 
     def restore(self, state: dict) -> None:
