@@ -6,12 +6,21 @@ beyond 1e-9 diameters, total momentum zero to round-off, energy lost equal to th
 per-collision losses to 1e-9 relative; in f32 the tolerances of its rounding, F32_LIMITS) plus
 a check of its own. The result is one pass/fail line per case with its figures, written to
 ``OUT/stress.md`` and ``OUT/stress.json`` as well as to the terminal.
+
+Where a case checks a plateau of R/T, it averages R/T over the settled part of the run (read
+once per collision per particle) and compares it with a measured value, within three times
+the noise of such an average (``plateau_noise``), so that its smallest detectable error is
+known: a single reading at the end, against the Maxwellian r, could tell neither.
+
+For the tests of the exit status: the environment variable ``GRANULAR_STRESS_TOLERANCE_SCALE``
+multiplies every tolerance (default 1); ``0`` makes every case with a tolerance fail.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +29,14 @@ from typing import Callable
 import numpy as np
 
 from . import theory
+from .observers.base import Observer
 from .scene import Scene, load_scene_text, scene_text
+from .triggers import EveryCollisions
+
+
+def tolerance_scale() -> float:
+    """GRANULAR_STRESS_TOLERANCE_SCALE (see the module docstring), 1 by default."""
+    return float(os.environ.get("GRANULAR_STRESS_TOLERANCE_SCALE", "1"))
 
 @dataclass
 class Case:
@@ -32,6 +48,7 @@ class Case:
     check: Callable[[dict], tuple[bool, str]] | None = None
     expect_collapse: bool = False
     engine: str = ""  # an [engine] section; empty: the default (edmd)
+    record_ratio: bool = False  # read T, R once per collision per particle (for a plateau check)
 
     def scene(self, n: int, engine: str | None = None) -> Scene:
         v = dict(n=n, phi=0.1, e=0.9, beta=0.0) | self.values
@@ -51,26 +68,71 @@ F64_TWIN = '[engine]\nkind = "stepped"\nrule = "exact"\nprecision = "f64"\n'
 F32_AGREEMENT = 0.03  # T and R/T of the f32 run against its f64 twin (same start) after 5 collisions per particle
 
 
-def _ratio_check(tolerance: float) -> Callable[[dict], tuple[bool, str]]:
+# R/T plateaus measured with the exact engine: (e, beta) -> (R/T, standard error), k = 0.4,
+# phi = 0.01, N = 2000, 6 seeds (`granular validate`, renders/reference/validation/validation.md,
+# 2026-12-14): 9.5 % below the Maxwellian r = 2.06 at (0.5, 0).
+MEASURED_PLATEAUS = {(0.5, 0.0): (1.864, 0.014)}
+
+
+class RatioRecord(Observer):
+    """(collisions per particle, T, R) once per collision per particle; a reader (needs
+    velocities and spins only)."""
+
+    needs_state = False
+
+    def __init__(self):
+        self.trigger = EveryCollisions(1.0)
+        self.rows: list[tuple[float, float, float]] = []
+
+    def observe(self, sim) -> None:
+        o = sim.observables()
+        self.rows.append((o["collisions_per_particle"], o["temperature_translational"],
+                          o["temperature_rotational"]))
+
+
+def relaxation_rate(e: float, beta: float, k: float) -> float:
+    """|l1 - l2| of the rate matrix (docs/model.md, collisions as the clock): deviations of R/T
+    from its plateau decay as exp(-|l1 - l2| s)."""
+    lam = np.linalg.eigvalsh(theory.rate_matrix(e, beta, k))
+    return float(abs(lam[1] - lam[0]))
+
+
+def plateau_noise(ratio: float, n: int, rate: float, window: float) -> float:
+    """Standard error of R/T averaged over ``window`` collisions per particle: one reading
+    scatters by ratio sqrt(4 / (3 N)) (T and R each by sqrt(2 / (3 N)), Maxwellian), and
+    fluctuations decay like deviations, at ``rate``, so the window holds rate window / 2
+    independent readings. Checked against the spread over 64 seeds: 2.05 % predicted, 1.9 %
+    measured at (0.9, 0), N = 1000, window 40; 1.2 % and 1.1 % at (0.5, 1), window 30."""
+    return ratio * math.sqrt(4.0 / (3.0 * n)) * math.sqrt(2.0 / (rate * window))
+
+
+def _plateau_check(reference: float, reference_error: float, settle_efolds: float = 3.0):
+    """The case's R/T averaged from ``settle_efolds`` relaxation times on against a measured
+    plateau, within 3 times the two errors combined."""
     def check(r: dict) -> tuple[bool, str]:
-        ok = r["ratio_theory"] is not None and abs(r["ratio"] / r["ratio_theory"] - 1) < tolerance
-        return ok, f"R/T = {r['ratio']:.4g} against {r['ratio_theory']:.4g} (within {tolerance:.0%})"
+        s, T, R = np.array(r["ratio_record"]).T
+        rate = relaxation_rate(r["normal_restitution"], r["tangential_restitution"], r["inertia_factor"])
+        settled = s >= settle_efolds / rate
+        window = float(s[settled][-1] - s[settled][0]) if settled.sum() > 1 else 0.0
+        if window <= 0.0:
+            return False, f"no settled R/T to average (run shorter than {settle_efolds / rate:.0f} collisions per particle)"
+        mean = float(np.mean(R[settled] / T[settled]))
+        noise = math.hypot(plateau_noise(reference, r["n"], rate, window), reference_error)
+        tolerance = 3.0 * noise * tolerance_scale()
+        ok = abs(mean - reference) < tolerance
+        return ok, (f"R/T = {mean:.4g} over s = {s[settled][0]:.0f} .. {s[settled][-1]:.0f} against the measured "
+                    f"{reference:.4g} (within {tolerance / reference:.1%}; Maxwellian r {r['ratio_theory']:.4g})")
     return check
 
 
-def _cooled(decades: float) -> Callable[[dict], tuple[bool, str]]:
+def _cooled(decades: float, plateau) -> Callable[[dict], tuple[bool, str]]:
     def check(r: dict) -> tuple[bool, str]:
         fallen = math.log10(1.0 / r["temperature_translational"])
         ok = fallen >= decades and r["velocity_scale"] > 1.0
-        ratio_ok, ratio_text = _ratio_check(0.15)(r)
+        ratio_ok, ratio_text = plateau(r)
         return ok and ratio_ok, (f"T fell by {fallen:.1f} decades, velocity scale {r['velocity_scale']:.3g}; "
                                  + ratio_text)
     return check
-
-
-def _equipartition(r: dict) -> tuple[bool, str]:
-    ok = abs(r["ratio"] - 1.0) < 0.1
-    return ok, f"R/T = {r['ratio']:.4g} (elastic rough: relaxes to 1)"
 
 
 def _spins_unchanged(r: dict) -> tuple[bool, str]:
@@ -82,8 +144,11 @@ def cases(quick: bool) -> list[Case]:
     decades = 6 if quick else 12
     return [
         # dilute, so that the small box stays below the critical size while it cools
-        Case("cooling_many_decades", dict(e=0.5, beta=0.0, phi=0.01),
-             f"until_temperature_ratio = 1e-{decades}", _cooled(decades)),
+        # dilute, so that the small box stays below the critical size while it cools; from
+        # R/T = r, so that R/T has settled after a fifth of the run
+        Case("cooling_many_decades", dict(e=0.5, beta=0.0, phi=0.01, R=theory.asymptotic_ratio(0.5, 0.0, 0.4)),
+             f"until_temperature_ratio = 1e-{decades}",
+             _cooled(decades, _plateau_check(*MEASURED_PLATEAUS[(0.5, 0.0)])), record_ratio=True),
         Case("very_inelastic_dense", dict(e=0.05, beta=0.0, phi=0.4, extra="tc = 1e-4"),
              "until_collisions_per_particle = 5.0"),
         # phi = 0.5 needs n = 4 m^3 for the FCC start
@@ -91,8 +156,9 @@ def cases(quick: bool) -> list[Case]:
         Case("beta_-1", dict(beta=-1.0), "until_collisions_per_particle = 5.0", _spins_unchanged),
         Case("beta_-0.99", dict(beta=-0.99), "until_collisions_per_particle = 5.0"),
         Case("beta_0.99", dict(beta=0.99), "until_collisions_per_particle = 5.0"),
-        Case("beta_1_elastic", dict(e=1.0, beta=1.0, R=0.2), "until_collisions_per_particle = 10.0",
-             _equipartition),
+        # equipartition, exact in equilibrium: R/T = 1
+        Case("beta_1_elastic", dict(e=1.0, beta=1.0, R=0.2), "until_collisions_per_particle = 30.0",
+             _plateau_check(1.0, 0.0), record_ratio=True),
         Case("k_0.1", dict(k=0.1), "until_collisions_per_particle = 5.0"),
         Case("k_2/3", dict(k=2.0 / 3.0), "until_collisions_per_particle = 5.0"),
         # |w| a / |v| = 100 at the start: R/T = (k/4) 100^2 = 1000
@@ -137,7 +203,8 @@ def _against_f64(case: Case, n: int, r: dict) -> tuple[bool, str]:
     t = summary_of(twin)
     dT = r["temperature_translational"] / t["temperature_translational"] - 1.0
     dratio = r["ratio"] / t["ratio"] - 1.0
-    ok = abs(dT) < F32_AGREEMENT and abs(dratio) < F32_AGREEMENT
+    tolerance = F32_AGREEMENT * tolerance_scale()
+    ok = abs(dT) < tolerance and abs(dratio) < tolerance
     return ok, f"against f64 from the same start: T {dT:+.2%}, R/T {dratio:+.2%} (within {F32_AGREEMENT:.0%})"
 
 
@@ -149,6 +216,9 @@ def run_case(case: Case, n: int) -> Outcome:
     scene = case.scene(n)
     n = scene.system.n
     sim = build_simulation(scene, out_dir=None)
+    record = RatioRecord() if case.record_ratio else None
+    if record is not None:
+        sim.observers.append(record)
     R0 = sim.engine.temperatures()[1]
     start = time.perf_counter()
     try:
@@ -162,29 +232,33 @@ def run_case(case: Case, n: int) -> Outcome:
     r = summary_of(sim)
     r["temperature_rotational_initial"] = R0
     r["velocity_scale"] = sim.state.velocity_scale
+    c = scene.collision
+    r.update(normal_restitution=c.normal_restitution, tangential_restitution=c.tangential_restitution,
+             inertia_factor=scene.system.inertia_factor, ratio_record=record.rows if record else [])
     obs = sim.observables()
     gap = min_distance(sim.state.wrapped_position(), sim.state.box_length) - 1.0
     momentum = float(np.abs(obs["total_momentum"]).max() / math.sqrt(n * max(obs["temperature_translational"], 1e-300)))
+    scale = tolerance_scale()
     checks = {
         "finite": obs["non_finite"] == 0,
-        "no_overlap": gap > -1e-9,
-        "momentum": momentum < 1e-9,
-        "energy_balance": abs(r["energy_balance_relative_error"]) < 1e-9,
+        "no_overlap": gap > -1e-9 * scale,
+        "momentum": momentum < 1e-9 * scale,
+        "energy_balance": abs(r["energy_balance_relative_error"]) < 1e-9 * scale,
     }
     own_ok, own_text = case.check(r) if case.check else (True, "")
     if case.precision == "f32":
         own_ok, own_text = _against_f64(case, n, r)
         own_text += f"; f32 overlap tolerance {sim.engine.overlap_tol:.1e} diameters"
-        checks["no_overlap"] = gap > -sim.engine.overlap_tol
-        checks["momentum"] = momentum < F32_LIMITS["momentum"]
-        checks["energy_balance"] = abs(r["energy_balance_relative_error"]) < F32_LIMITS["energy_balance"]
+        checks["no_overlap"] = gap > -sim.engine.overlap_tol * scale
+        checks["momentum"] = momentum < F32_LIMITS["momentum"] * scale
+        checks["energy_balance"] = abs(r["energy_balance_relative_error"]) < F32_LIMITS["energy_balance"] * scale
     passed = all(checks.values()) and own_ok
     failed = [k for k, ok in checks.items() if not ok]
     text = (f"{r['collisions']} collisions, smallest gap {gap:+.1e}, |P| / sqrt(N T) {momentum:.1e}, "
             f"energy balance {r['energy_balance_relative_error']:+.1e}"
             + (f"; {own_text}" if own_text else "") + (f"; FAILED: {', '.join(failed)}" if failed else ""))
     figures = dict(collisions=r["collisions"], gap=gap, momentum=momentum,
-                   energy_balance=r["energy_balance_relative_error"], ratio=r["ratio"],
+                   energy_balance=r["energy_balance_relative_error"], ratio=r["ratio"], ratio_theory=r["ratio_theory"],
                    temperature_translational=r["temperature_translational"], wall_seconds=r["wall_seconds"])
     return Outcome(case.name, passed, text, figures)
 
