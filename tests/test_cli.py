@@ -1,6 +1,9 @@
-"""The `granular run` command end to end: outputs, exit codes, bad scenes, interrupted runs."""
+"""The `granular` command end to end, each as a real process: outputs, bad scenes,
+interrupted runs, and every exit path (0 done, 2 bad input with one line and nothing written,
+1 a failure during the run) of run, stress, bench and render."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -8,6 +11,7 @@ import time
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from granular.observers.energy_log import read_energy_log
@@ -49,7 +53,7 @@ def test_run_writes_log_plot_and_summary(tiny_scene, tmp_path):
     with h5py.File(out / "log.h5", "r") as f:
         assert "h5md" in f and "observables" in f and "parameters" in f
         assert "tc = " not in f["parameters"].attrs["scene_toml"]  # the TOML verbatim, before --set
-        assert list(f["observables/temperature_translational"].keys()) >= ["step", "time", "value"]
+        assert {"step", "time", "value"} <= set(f["observables/temperature_translational"].keys())
 
 
 def test_bad_scene_exits_2_and_writes_nothing(tmp_path):
@@ -101,3 +105,87 @@ def test_temperature_ratio_stop_without_observers():
     assert sim.stop_reason == "until_temperature_ratio"
     T = sim.observables()["temperature_translational"]
     assert 0.003 < T <= 0.01
+
+
+def one_line_error(result, *fragments):
+    """Exit status 2, one line on stderr holding every fragment, no traceback (Taichi's own
+    log lines, "[W ...]", aside: it warns when it finds no CUDA)."""
+    lines = [line for line in result.stderr.strip().splitlines() if not line.startswith("[W ")]
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+
+
+def test_run_exits_1_on_an_inelastic_collapse_and_keeps_the_log(tmp_path):
+    """e = 0.05 at phi = 0.35 without the TC model collapses at once (docs/model.md, the TC
+    model): exit 1, a message that names the cure, and the energy log up to the collapse."""
+    scene = tmp_path / "collapse.toml"
+    scene.write_text(scene_text(n=300, phi=0.35, e=0.05, beta=-1.0, R=0.0,
+                                until="until_collisions_per_particle = 1000"))
+    out = tmp_path / "out"
+    result = granular("run", str(scene), "--out", str(out), "--quiet")
+    assert result.returncode == 1, result.stderr
+    assert "inelastic collapse" in result.stderr and "tc" in result.stderr and "Traceback" not in result.stderr
+    log = read_energy_log(out / "log.h5")
+    assert len(log["time"]) >= 1 and log["collisions"][0] == 0
+
+
+def test_run_on_a_gpu_needs_cuda(tiny_scene, tmp_path):
+    """--arch gpu: without a CUDA device, exit 2 with one line and nothing written (Taichi would
+    fall back to the CPU silently); with one, the run is done on it."""
+    out = tmp_path / "gpu"
+    result = granular("run", str(tiny_scene), "--out", str(out), "--arch", "gpu", "--quiet")
+    if result.returncode == 2:
+        one_line_error(result, "CUDA")
+        assert not out.exists()
+    else:
+        assert result.returncode == 0, result.stderr
+        assert json.loads((out / "summary.json").read_text())["arch"] == "gpu"
+
+
+def test_stress_exit_status(tmp_path):
+    """0 when every case passes, 1 when one fails (here every tolerance set to 0 by the stress
+    module's documented GRANULAR_STRESS_TOLERANCE_SCALE), 2 for an unknown case."""
+    args = ("stress", "--quick", "--case", "beta_-0.99", "--n", "100")
+    passing = granular(*args, "--out", str(tmp_path / "pass"))
+    assert passing.returncode == 0, passing.stdout + passing.stderr
+    assert "PASS  beta_-0.99" in passing.stdout
+    env = dict(os.environ, GRANULAR_STRESS_TOLERANCE_SCALE="0")
+    failing = granular(*args, "--out", str(tmp_path / "fail"), env=env)
+    assert failing.returncode == 1, failing.stdout + failing.stderr
+    assert "FAIL  beta_-0.99" in failing.stdout and "FAILED: " in failing.stdout
+    assert "**FAIL**" in (tmp_path / "fail" / "stress.md").read_text()
+    one_line_error(granular("stress", "--case", "bogus", "--out", str(tmp_path / "never")),
+                   "unknown stress case 'bogus'", "beta_-0.99")
+    assert not (tmp_path / "never").exists()
+
+
+def test_bench_out_at_a_file_exits_2(tmp_path):
+    target = tmp_path / "a_file"
+    target.write_text("not a folder")
+    one_line_error(granular("bench", "--out", str(target)), "--out", "not a folder")
+    assert target.read_text() == "not a folder"
+
+
+def test_render_exit_paths(tmp_path):
+    """A missing file, a file without positions, an odd movie size: exit 2 with one line and no
+    output folder. (A real run's snapshots rendered: tests/test_h5md.py.)"""
+    import h5py
+
+    one_line_error(granular("render", str(tmp_path / "missing.h5md")), "no file")
+    empty = tmp_path / "empty.h5md"
+    with h5py.File(empty, "w") as f:
+        f.create_group("observables")
+    one_line_error(granular("render", str(empty), "--out", str(tmp_path / "o1")), "no /particles/all/position")
+    assert not (tmp_path / "o1").exists()
+    snaps = tmp_path / "snap.h5md"
+    with h5py.File(snaps, "w") as f:
+        f.create_group("parameters").attrs["scene_toml"] = scene_text(n=20, phi=0.01)
+        g = f.create_group("particles/all/position")
+        g.create_dataset("value", data=np.full((1, 20, 3), 1.0))
+        g.create_dataset("time", data=[0.0])
+        g.create_dataset("step", data=[0])
+    one_line_error(granular("render", str(snaps), "--movie", "--width", "95", "--out", str(tmp_path / "o2")),
+                   "even")
+    assert not (tmp_path / "o2").exists()

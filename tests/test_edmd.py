@@ -1,4 +1,5 @@
-"""The exact engine: conservation to round-off, the Enskog rate, exact stops, exact rescaling,
+"""The exact engine: conservation to round-off, no overlaps (found by a KD-tree), the Enskog
+rate, the relaxation of an elastic rough gas to equipartition, exact stops, exact rescaling,
 reproducibility, collapse detection (docs/model.md)."""
 
 import math
@@ -11,6 +12,8 @@ from granular.engines import CollapseError, make_engine
 from granular.initial import make_initial_state
 
 from conftest import make_scene
+from significance import check_mean
+from spheres import state_closest_distance
 
 
 def engine_for(scene, **options):
@@ -22,39 +25,44 @@ def total_energy(eng):
     return o["kinetic_energy_translational"] + o["kinetic_energy_rotational"]
 
 
-def min_distance(state):
-    pos, L = state.wrapped_position(), state.box_length
-    d = pos[:, None, :] - pos[None, :, :]
-    d -= L * np.round(d / L)
-    r = np.linalg.norm(d, axis=-1)
-    np.fill_diagonal(r, np.inf)
-    return r.min()
-
-
 def test_elastic_smooth_gas_conserves_energy_and_momentum():
+    """100 000 collisions, the closest pair (KD-tree, all spheres) checked every 5000: a pair
+    that passes through the other instead of colliding overlaps for about a mean free time,
+    so one collision in a thousand left out is seen many times over."""
     eng = engine_for(make_scene(n=1000, phi=0.1, e=1.0, beta=-1.0))
     e0 = total_energy(eng)
-    eng.advance(until_collisions=100_000)
+    for k in range(1, 21):
+        eng.advance(until_collisions=5000 * k)
+        assert state_closest_distance(eng.state) > 1.0 - 1e-9, k
     assert eng.collisions == 100_000
     assert abs(total_energy(eng) - e0) / e0 < 1e-10
     np.testing.assert_allclose(eng.observables()["total_momentum"], 0.0, atol=1e-10)
     assert eng.energy_lost == 0.0
-    assert min_distance(eng.state) > 1.0 - 1e-9
+
+
+ENSKOG_N = 2000
+ENSKOG_SEEDS = range(1, 7)
 
 
 @pytest.mark.parametrize("phi", [0.05, 0.1])
 def test_collision_rate_is_enskog(phi):
-    """N omega_E / 2 collisions per unit time with Carnahan-Starling g(a), within 3 %."""
+    """Collisions per particle per unit time of an elastic smooth gas against omega_E with the
+    Carnahan-Starling g(a) (docs/model.md, collision frequency): N = 2000, 6 seeds, after 5
+    collisions per particle of equilibration, over 40 more.
+
+    Spread per seed 0.44 % at phi = 0.1 and 0.75 % at 0.05 (these 6 seeds), so the test
+    detects (95 %) a rate 1.3 % (phi = 0.1) or 2.2 % (0.05) off: g(a) 2 % high fails it.
+    ``granular validate`` measures -0.20 +- 0.21 % and +0.50 +- 0.58 % here (phi = 0.2 to
+    0.4: +0.5 to +0.65 %, outside this test)."""
     ratios = []
-    for seed in (1, 2, 3):
-        eng = engine_for(make_scene(n=2000, phi=phi, e=1.0, beta=-1.0, seed=seed))
+    for seed in ENSKOG_SEEDS:
+        eng = engine_for(make_scene(n=ENSKOG_N, phi=phi, e=1.0, beta=-1.0, R=0.0, seed=seed))
+        eng.advance(until_collisions=5 * ENSKOG_N // 2)
         c0, t0 = eng.collisions, eng.time
-        eng.advance(until_collisions=c0 + 20 * 2000 // 2)
-        rate = 2 * (eng.collisions - c0) / 2000 / (eng.time - t0)
+        eng.advance(until_collisions=c0 + 40 * ENSKOG_N // 2)
+        rate = 2 * (eng.collisions - c0) / ENSKOG_N / (eng.time - t0)
         ratios.append(rate / theory.enskog_collision_rate(phi, eng.temperatures()[0]))
-    mean, err = np.mean(ratios), np.std(ratios, ddof=1) / math.sqrt(len(ratios))
-    print(f"phi = {phi}: rate / Enskog = {mean:.4f} +- {err:.4f}")
-    assert abs(mean - 1) < 0.03
+    check_mean(ratios, 1.0, label=f"phi = {phi}: rate / Enskog")
 
 
 def test_inelastic_rough_energy_balance_and_no_overlap():
@@ -65,16 +73,43 @@ def test_inelastic_rough_energy_balance_and_no_overlap():
         eng.advance(until_collisions=10 * 250)
         assert abs(total_energy(eng) + eng.energy_lost - e0) / e0 < 1e-12
         np.testing.assert_allclose(eng.observables()["total_momentum"], 0.0, atol=1e-11)
-        assert min_distance(eng.state) > 1.0 - 1e-9
+        assert state_closest_distance(eng.state) > 1.0 - 1e-9
 
 
-def test_elastic_rough_conserves_energy_and_smooth_leaves_spins():
-    eng = engine_for(make_scene(n=500, e=1.0, beta=1.0, R=0.3))
-    e0 = total_energy(eng)
-    eng.advance(until_collisions=5000)
-    assert abs(total_energy(eng) - e0) / e0 < 1e-12
-    T, R = eng.temperatures()
-    assert R > 0.3  # energy flows into the spins
+def test_elastic_rough_gas_relaxes_to_equipartition():
+    """e = 1, beta = 1 from T = 1, R = 0.3: the energy is conserved to round-off, R follows the
+    theory's relaxation R(s) = 0.65 - 0.35 exp(-(8/3) A s) (docs/model.md, collisions as the
+    clock; exact while the gas is Maxwellian) and R/T settles at 1, which equilibrium
+    statistical mechanics makes exact. 8 seeds of N = 2000.
+
+    Spread per seed (first 8 seeds): 2.7 % and 1.7 % for R(s)/R_th(s) at s = 1 and 2, 1.6 %
+    for R/T averaged over s = 10 to 30, so the test detects (95 %) an R 5.9 % or 3.7 % off
+    the theory's relaxation, an equipartition 3.5 % off."""
+    n, points = 2000, (1.0, 2.0)
+    early, plateau = [], []
+    for seed in range(1, 9):
+        eng = engine_for(make_scene(n=n, e=1.0, beta=1.0, R=0.3, seed=seed))
+        e0 = total_energy(eng)
+        measured = []
+        for s in points:
+            eng.advance(until_collisions=round(s * n / 2))
+            measured.append(eng.temperatures()[1])
+        _, R_th = theory.temperatures_vs_collisions(np.array(points), 1.0, 1.0, 0.4, 1.0, 0.3)
+        early.append(np.array(measured) / R_th)
+        ratios = []
+        for s in range(10, 31):
+            eng.advance(until_collisions=s * n // 2)
+            T, R = eng.temperatures()
+            ratios.append(R / T)
+        plateau.append(np.mean(ratios))
+        assert abs(total_energy(eng) - e0) / e0 < 1e-12
+    early = np.array(early)
+    for j, s in enumerate(points):
+        check_mean(early[:, j], 1.0, label=f"R({s:g}) / theory")
+    check_mean(plateau, 1.0, label="R/T over s = 10 .. 30")
+
+
+def test_smooth_gas_leaves_spins():
     eng = engine_for(make_scene(n=500, e=0.8, beta=-1.0))
     w0 = eng.state.spin.to_numpy().copy()
     eng.advance(until_collisions=5000)
@@ -86,9 +121,10 @@ def test_stops_exactly_at_times_and_counts():
     eng.advance(until_time=0.37)
     assert eng.time == 0.37
     assert np.all(eng.state.clock.to_numpy() == eng.state.clock.to_numpy()[0])
-    eng.advance(until_collisions=eng.collisions + 123)
+    c0 = eng.collisions
+    eng.advance(until_collisions=c0 + 123)
     c = eng.collisions
-    assert c % 1 == 0
+    assert c == c0 + 123 and eng.time > 0.37
     eng.advance(until_time=eng.time)  # a zero-length advance does nothing
     assert eng.collisions == c
 

@@ -1,5 +1,7 @@
 """The H5MD outputs: energy log and snapshots (layout, metadata, appending, a killed writer,
-MDAnalysis). NumPy fakes stand in for the simulation, so no engine or Taichi is needed."""
+MDAnalysis). NumPy fakes stand in for the simulation in most tests, so no engine or Taichi is
+needed; one test reads back the files of a real run (``granular run`` in a process of its
+own) with h5py, MDAnalysis and ``granular render``."""
 
 from __future__ import annotations
 
@@ -259,3 +261,77 @@ def test_mdanalysis_reads_snapshots(tmp_path):
         np.testing.assert_allclose(ts.positions, r, rtol=1e-6, atol=1e-6)  # float32 in MDAnalysis
         np.testing.assert_allclose(ts.velocities, v, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(ts.dimensions, [L, L, L, 90, 90, 90], rtol=1e-6)
+
+
+REAL_SCENE = """
+[system]
+n = 300
+packing_fraction = 0.1
+inertia_factor = 0.4
+seed = 5
+[collision]
+normal_restitution = 0.8
+tangential_restitution = 0.3
+[initial]
+temperature_translational = 1.0
+temperature_rotational = 1.0
+melt_collisions_per_particle = 3.0
+[run]
+until_collisions_per_particle = 4.0
+[snapshots]
+every_collisions_per_particle = 1.0
+"""
+
+
+def test_a_real_run_read_back_by_mdanalysis_and_rendered(tmp_path):
+    """`granular run` with [snapshots] every collision per particle: ``step`` is the cumulative
+    number of collisions in both files (edmd stops exactly at k N / 2 collisions), the two
+    files agree where they share a time, MDAnalysis reads the frames as written, and
+    `granular render` makes a still and a movie frame of each."""
+    mda = pytest.importorskip("MDAnalysis")
+    import imageio.v2 as iio
+
+    n = 300
+    scene = tmp_path / "real.toml"
+    scene.write_text(REAL_SCENE)
+    out = tmp_path / "run"
+    root = HERE.parent
+    run = subprocess.run([sys.executable, "-m", "granular.cli", "run", str(scene), "--out", str(out), "--quiet"],
+                         cwd=root, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    with h5py.File(out / "snapshots.h5md", "r") as f:
+        g = f["particles/all"]
+        steps, times = g["position/step"][()], g["position/time"][()]
+        positions, velocities = g["position/value"][()], g["velocity/value"][()]
+        spins = g["angular_velocity/value"][()]
+        L = g["box/edges/value"][0][0]
+    np.testing.assert_array_equal(steps, np.arange(5) * n // 2)
+    assert steps[-1] == summary["collisions"] and times[-1] == pytest.approx(summary["time"], rel=1e-12)
+    assert (positions >= 0).all() and (positions < L).all()
+    log = read_energy_log(out / "log.h5")
+    with h5py.File(out / "log.h5", "r") as f:
+        for name in ("temperature_translational", "energy_lost", "collisions_per_particle"):
+            np.testing.assert_array_equal(f[f"observables/{name}/step"][()], log["collisions"])
+    np.testing.assert_allclose(log["collisions"], log["collisions_per_particle"] * n / 2, rtol=0, atol=1e-9)
+    for k, t in enumerate(times):  # the log also reads every collision per particle
+        j = int(np.argmin(np.abs(log["time"] - t)))
+        assert log["time"][j] == pytest.approx(t, rel=1e-12) and log["collisions"][j] == steps[k]
+        T = np.mean(np.sum(velocities[k] ** 2, axis=1)) / 3
+        R = 0.1 * np.mean(np.sum(spins[k] ** 2, axis=1)) / 3
+        assert T == pytest.approx(log["temperature_translational"][j], rel=1e-10)
+        assert R == pytest.approx(log["temperature_rotational"][j], rel=1e-10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(str(out / "snapshots.h5md"), n_atoms=n, convert_units=False)
+    assert u.trajectory.n_frames == len(steps)
+    for ts in u.trajectory:
+        assert ts.data["step"] == steps[ts.frame] and ts.time == pytest.approx(times[ts.frame])
+        np.testing.assert_allclose(ts.positions, positions[ts.frame], rtol=1e-6, atol=1e-5)
+        np.testing.assert_allclose(ts.velocities, velocities[ts.frame], rtol=1e-6, atol=1e-6)
+    render = subprocess.run([sys.executable, "-m", "granular.cli", "render", str(out / "snapshots.h5md"),
+                             "--out", str(tmp_path / "frames"), "--stills", "--movie", "--width", "96",
+                             "--height", "64"], cwd=root, capture_output=True, text=True)
+    assert render.returncode == 0, render.stderr
+    assert len(list((tmp_path / "frames").glob("snapshot_*.png"))) == len(steps)
+    assert iio.get_reader(tmp_path / "frames" / "movie.mp4").count_frames() == len(steps)

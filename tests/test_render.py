@@ -1,5 +1,6 @@
-"""The renderer: pictures of hand-made states, movies that decode (also after a kill), scenes
-without frames that compile nothing, and [render] errors that name the field."""
+"""The renderer: pictures of hand-made states, movies whose decoded frames are the frames
+written (order, channels; also after a kill), scenes without frames that compile nothing, and
+[render] errors that name the field."""
 
 import argparse
 import json
@@ -123,16 +124,35 @@ def test_frame_with_caption_and_legend_is_even_sized_rgbx():
 # --------------------------------------------------------------------------- movies
 
 
+def decoded(path):
+    """Every frame of a movie, decoded, as (frames, H, W, 3) floats."""
+    import imageio.v2 as iio
+
+    reader = iio.get_reader(path)
+    return np.array([frame.astype(float) for frame in reader])
+
+
+# H.264 in yuv420p, at the writer's crf: a flat region comes back within this of what was
+# written (measured: 2 levels of 255)
+FLAT_TOLERANCE = 6.0
+
+
 def test_movie_decodes_with_the_asked_frames_size_and_codec(tmp_path):
+    """12 frames, each of two flat halves whose red, green and blue differ (so a swap of
+    channels shows) and change from frame to frame (so a swap of frames shows): decoded, each
+    half of each frame is what was written."""
     import imageio.v2 as iio
 
     from granular.render.movie import MovieWriter
 
     path = tmp_path / "m.mp4"
+    written = []
     with MovieWriter(path, 64, 48, fps=12, keyframe_every=4) as movie:
         for i in range(12):
             frame = np.zeros((48, 64, 4), np.uint8)
-            frame[..., 0] = 20 * i
+            frame[:, :32, :3] = (200, 40 + 12 * i, 90)
+            frame[:, 32:, :3] = (30, 150, 220 - 12 * i)
+            written.append(frame[..., :3].astype(float))
             movie.write(frame)
     reader = iio.get_reader(path)
     meta = reader.get_meta_data()
@@ -141,6 +161,11 @@ def test_movie_decodes_with_the_asked_frames_size_and_codec(tmp_path):
     assert meta["codec"] == "h264"
     assert meta["pix_fmt"].startswith("yuv420p")
     assert abs(meta["fps"] - 12) < 1e-6
+    frames = decoded(path)
+    for i, (got, want) in enumerate(zip(frames, written)):
+        for half in (np.s_[8:40, 4:28], np.s_[8:40, 36:60]):
+            seen = got[half].reshape(-1, 3).mean(axis=0)
+            assert np.abs(seen - want[half][0, 0]).max() < FLAT_TOLERANCE, (i, seen, want[half][0, 0])
     with pytest.raises(ValueError):
         MovieWriter(tmp_path / "odd.mp4", 63, 48)
 
@@ -152,37 +177,41 @@ sys.path.insert(0, {root!r})
 from granular.render.movie import MovieWriter
 w = MovieWriter({path!r}, 64, 48, fps=10, keyframe_every=5)
 print("ffmpeg", w.proc.pid, flush=True)
-for i in range(10000):
+for i in range({frames}):
     f = np.zeros((48, 64, 4), np.uint8)
-    f[..., 1] = (5 * i) % 256
+    f[..., 1] = 5 * i
     w.write(f)
-    print("frame", i, flush=True)
-    time.sleep(0.005)
+print("written", flush=True)
+time.sleep(600)
 """
 
 
 def test_movie_killed_half_way_still_decodes(tmp_path):
-    """SIGKILL the writer *and* its ffmpeg: the complete fragments still play."""
-    import imageio.v2 as iio
-
+    """41 frames handed to ffmpeg, then the writer *and* its ffmpeg SIGKILLed: the movie plays,
+    and its frames are the first ones written, in order (frame k has green 5 k). Which frames
+    are complete then depends on the encoder's threads: all of them (when ffmpeg saw the end
+    of its input first), or whole fragments (keyframe_every = 5 frames) up to those still in
+    x264's look-ahead (10 frames at preset veryfast, plus its b-frames and frame threads):
+    measured here, 30 of 41."""
     path = tmp_path / "killed.mp4"
     script = tmp_path / "writer.py"
-    script.write_text(WRITER.format(root=str(ROOT), path=str(path)))
+    script.write_text(WRITER.format(root=str(ROOT), path=str(path), frames=41))
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
                             start_new_session=True)
     ffmpeg = int(proc.stdout.readline().split()[1])
-    for line in proc.stdout:
-        if line.startswith("frame 40"):
-            break
+    assert proc.stdout.readline().strip() == "written"
+    time.sleep(1.0)  # ffmpeg takes in what is in its pipe
     os.killpg(proc.pid, signal.SIGKILL)
     os.kill(ffmpeg, signal.SIGKILL)
     proc.wait()
     time.sleep(0.1)
-    reader = iio.get_reader(path)
-    frames = reader.count_frames()
-    assert 15 <= frames <= 41, frames
-    assert reader.get_meta_data()["size"] == (64, 48)
-    assert reader.get_data(frames - 1).shape == (48, 64, 3)
+    frames = decoded(path)
+    count = len(frames)
+    assert count == 41 or (count % 5 == 0 and count >= 41 - 5 - 16), count
+    assert frames.shape[1:] == (48, 64, 3)
+    green = frames[..., 1].mean(axis=(1, 2))
+    np.testing.assert_allclose(green, 5 * np.arange(count), atol=FLAT_TOLERANCE)
+    assert np.abs(frames[..., [0, 2]]).max() < FLAT_TOLERANCE
 
 
 # --------------------------------------------------------------------------- scenes
@@ -231,6 +260,18 @@ def test_bad_render_values_name_the_field(line, field):
 # --------------------------------------------------------------------------- observer, rerender
 
 
+def assert_frames_are(pngs, movie, indices):
+    """Each still (a PNG of a frame as composed, RGB) is the movie frame of its index: nearer
+    to it than to any other frame, and within the codec's error (a mean of 6 levels of
+    255 on these small pictures of sharp-edged spheres; other frames differ by twice that)."""
+    from PIL import Image
+
+    for png, index in zip(pngs, indices):
+        still = np.asarray(Image.open(png).convert("RGB"), dtype=float)
+        errors = np.abs(movie - still).mean(axis=(1, 2, 3))
+        assert int(np.argmin(errors)) == index and errors[index] < 8.0, (png.name, errors)
+
+
 class _Engine:
     time = 0.0
     collisions_per_particle = 0.0
@@ -263,13 +304,16 @@ def test_observer_writes_movie_stills_and_final_frame(tmp_path):
         """), "obs")
     rng = np.random.default_rng(2)
     L = scene.system.box_length
-    sim = _Sim(scene, make_state(rng.random((200, 3)) * L, rng.normal(size=(200, 3)), L))
+    start = rng.random((200, 3)) * L
+    sim = _Sim(scene, make_state(start, rng.normal(size=(200, 3)), L))
     (obs,) = make_render_observers(scene, tmp_path)
     for k in range(11):
         sim.engine.time, sim.engine.collisions_per_particle = 0.1 * k, 0.25 * k
+        sim.state.position.from_numpy(np.mod(start + 0.4 * k, L))  # every frame differs
         if obs.trigger.due(sim.engine.time, sim.engine.collisions_per_particle):
             obs.observe(sim)
             obs.trigger.passed(sim.engine.time, sim.engine.collisions_per_particle)
+    sim.state.position.from_numpy(np.mod(start + 0.4 * 11, L))
     obs.observe(sim)  # the simulation's last look (forced)
     obs.close()
     assert iio.get_reader(tmp_path / "movie.mp4").count_frames() == 7  # s = 0, 0.5, ..., 2.5 + final
@@ -277,6 +321,9 @@ def test_observer_writes_movie_stills_and_final_frame(tmp_path):
         "frame_000000.png", "frame_000002.png", "frame_000004.png", "frame_000006.png"]
     assert len(list((tmp_path / "stills").iterdir())) == 1
     assert (tmp_path / "final.png").is_file()
+    movie = decoded(tmp_path / "movie.mp4")
+    assert_frames_are([tmp_path / "frames" / f"frame_{k:06d}.png" for k in (0, 2, 4, 6)], movie, (0, 2, 4, 6))
+    assert_frames_are([tmp_path / "final.png"], movie, (6,))
 
 
 def test_rerender_from_h5md(tmp_path):
@@ -305,8 +352,10 @@ def test_rerender_from_h5md(tmp_path):
     args = parser.parse_args([str(path), "--out", str(tmp_path / "out"), "--stills", "--movie",
                               "--set", "render.colouring=spin_magnitude", "--width", "96", "--height", "54"])
     assert rerender.run(args) == 0
-    assert len(list((tmp_path / "out").glob("snapshot_*.png"))) == 3
+    stills = sorted((tmp_path / "out").glob("snapshot_*.png"))
+    assert [p.name for p in stills] == ["snapshot_00000.png", "snapshot_00001.png", "snapshot_00002.png"]
     reader = iio.get_reader(tmp_path / "out" / "movie.mp4")
     assert reader.count_frames() == 3 and reader.get_meta_data()["size"] == (96, 54)
+    assert_frames_are(stills, decoded(tmp_path / "out" / "movie.mp4"), (0, 1, 2))
     bad = parser.parse_args([str(path), "--set", "render.colouring=nope"])
     assert rerender.run(bad) == 2

@@ -1,6 +1,8 @@
 """The stepped engine against the exact serial edmd: the same collisions in the same order
-(exact rule, smooth and rough, also through the serial repair), no overlaps, conservation
-laws, cooling curves, and the mutual rule's violations counted and growing with the step."""
+(exact rule: smooth, rough, with Walton friction, dense, also through the serial repair), the
+same orientations, no overlaps (found without stepped's own lists), conservation laws, its
+rescaling, cooling curves paired seed by seed, and the mutual rule's violations counted and
+growing with the step."""
 
 import math
 
@@ -14,17 +16,20 @@ from granular.initial import make_initial_state
 from granular.state import State
 
 from conftest import make_scene
+from significance import check_mean
+from spheres import state_closest_distance
 
 
-def start(n=300, phi=0.1, e=0.9, beta=0.0, seed=1, rule="exact", step_fraction=0.25, extra=""):
+def start(n=300, phi=0.1, e=0.9, beta=0.0, seed=1, rule="exact", step_fraction=0.25, extra="",
+          overrides=(), orientation=False):
     """A scene and a factory of identical States (copies of one initial state)."""
     scene = make_scene(n=n, phi=phi, e=e, beta=beta, seed=seed, R=0.0 if beta == -1.0 else 1.0,
                        until="until_collisions_per_particle = 3", extra=extra,
                        overrides=["engine.kind=stepped", f"engine.rule={rule}",
-                                  f"engine.step_fraction={step_fraction}"])
+                                  f"engine.step_fraction={step_fraction}", *overrides])
     s0 = make_initial_state(scene)
     arrays = [a.to_numpy() for a in (s0.position, s0.velocity, s0.spin)]
-    return scene, lambda: State.from_numpy(*arrays, s0.box_length, s0.inertia_factor)
+    return scene, lambda: State.from_numpy(*arrays, s0.box_length, s0.inertia_factor, orientation=orientation)
 
 
 def stepped(scene, state, **options):
@@ -70,10 +75,14 @@ def assert_same_sequence(reference, record, n):
         assert np.allclose([x for _, x in ref_seq], [x for _, x in my_seq], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("beta", [-1.0, 0.0])
-def test_exact_rule_reproduces_edmd_sequence(beta):
-    n = 300
-    scene, fresh = start(n=n, beta=beta, seed=3)
+@pytest.mark.parametrize("beta, phi, n, extra", [
+    (-1.0, 0.1, 300, ""),
+    (0.0, 0.1, 300, ""),
+    (0.5, 0.1, 300, "friction = 0.2"),   # Walton: beta0 = 0.5, sliding in about half the collisions
+    (0.0, 0.3, 500, ""),                 # dense: lists of 20 and more, many rounds per step
+], ids=["smooth", "rough", "walton", "phi0.3"])
+def test_exact_rule_reproduces_edmd_sequence(beta, phi, n, extra):
+    scene, fresh = start(n=n, phi=phi, beta=beta, seed=3, extra=extra)
     count = 3 * n // 2  # three collisions per particle
     reference = edmd_sequence(scene, fresh(), count)
     eng = stepped(scene, fresh(), record=True)
@@ -271,6 +280,9 @@ def test_until_time_is_exact_and_state_matches_edmd():
 
 
 def test_no_overlap_and_conservation():
+    """Overlaps found by a periodic KD-tree over all spheres, not by stepped's own Verlet lists
+    (a pair missing from the lists would be invisible to both); the engine's own figure must
+    agree with it."""
     scene, fresh = start(n=400, e=0.8, beta=0.3, seed=7)
     eng = stepped(scene, fresh())
     obs0 = eng.observables()
@@ -278,37 +290,137 @@ def test_no_overlap_and_conservation():
     for k in range(1, 6):
         eng.advance(until_collisions=k * 400)
         obs = eng.observables()
-        assert eng.counters()["largest_overlap"] < 1e-9
+        closest = state_closest_distance(eng.state)
+        assert closest > 1.0 - 1e-9, closest
+        assert eng.counters()["largest_overlap"] == pytest.approx(max(0.0, 1.0 - closest), abs=1e-12)
         assert np.abs(obs["total_momentum"] - obs0["total_momentum"]).max() < 1e-12
         e_now = obs["kinetic_energy_translational"] + obs["kinetic_energy_rotational"]
         assert abs(e_now + eng.energy_lost - e0) / e0 < 1e-10
     assert eng.energy_lost > 0.1 * e0
 
 
-def cooling_curve(eng, n, points):
-    out = []
-    for s in points:
-        eng.advance(until_collisions=math.ceil(s * n / 2))
-        T, R = eng.temperatures()
-        out.append((eng.collisions_per_particle, T, R))
-    return np.array(out)
+@pytest.mark.parametrize("rule", ["exact", "mutual"])
+def test_no_pair_is_missed_in_a_dense_gas(rule):
+    """phi = 0.3, N = 864, checked every half collision per particle for 12: the smallest gap
+    over all pairs (KD-tree) against what stepped reports from its lists. The exact rule
+    leaves none; the mutual rule may leave overlaps, but must see every one of them. A pair
+    in a thousand missing from the lists (about 5 of the 5200 collisions) shows as a pair
+    passing through the other for several collisions per particle: with that error planted
+    (tests/power), the exact rule showed an overlap at each of seeds 1 to 12, by the 10th of
+    the 24 checks at the latest."""
+    n = 864
+    scene, fresh = start(n=n, phi=0.3, e=0.9, beta=0.0, seed=17, rule=rule)
+    eng = stepped(scene, fresh())
+    worst = 0.0
+    for k in range(1, 25):
+        eng.advance(until_collisions=k * n // 4)
+        overlap = max(0.0, 1.0 - state_closest_distance(eng.state))
+        worst = max(worst, overlap)
+        if rule == "exact":
+            assert overlap < 1e-9, (k, overlap)
+        assert eng.counters()["largest_overlap"] == pytest.approx(overlap, abs=1e-12), (k, overlap)
+    assert eng.collisions >= 6 * n
+    print(f"{rule}: largest overlap {worst:.3g}, violations {eng.counters()['violations']}")
+
+
+def test_orientations_turn_as_in_edmd():
+    """Orientation quaternions, turned in free flight by the spins (docs/model.md, particles):
+    after three collisions per particle of the same collisions, the same as edmd's."""
+    n = 300
+    scene, fresh = start(n=n, beta=0.4, seed=14, orientation=True)
+    a, b = edmd(scene, fresh()), stepped(scene, fresh())
+    q0 = a.state.orientation.to_numpy().copy()
+    t_end = 6 * theory.mean_free_time(0.1, 1.0)
+    for eng in (a, b):
+        eng.advance(until_time=t_end)
+    qa, qb = a.state.orientation.to_numpy(), b.state.orientation.to_numpy()
+    assert a.collisions == b.collisions > 2 * n
+    np.testing.assert_allclose(np.linalg.norm(qb, axis=1), 1.0, atol=1e-12)
+    assert np.abs(qa - q0).max() > 0.5  # they turned
+    # q and -q are the same orientation
+    sign = np.sign(np.sum(qa * qb, axis=1))[:, None]
+    assert np.abs(qb * sign - qa).max() < 1e-8
+
+
+def test_rescaling_is_exact():
+    """Rescaling all velocities and spins whenever T falls by 1.2 (docs/model.md, collisions as
+    the clock) leaves T, R, the energy lost and the collisions at given times as without
+    rescaling, and as edmd's rescaling run: the code path a long run takes once T has fallen
+    past the default factor of 1e4."""
+    results = []
+    for kind, factor in (("stepped", 1.2), ("stepped", 1e100), ("edmd", 1.2)):
+        scene, fresh = start(n=400, e=0.5, beta=0.2, seed=15, overrides=[f"engine.rescale_factor={factor}"])
+        eng = make_engine(kind, fresh(), scene)
+        for k in range(1, 11):  # a rescale is due at every stop
+            eng.advance(until_time=0.5 * k * theory.mean_free_time(0.1, 1.0))
+        results.append((eng.collisions, eng.time, *eng.temperatures(), eng.energy_lost, eng.state.velocity_scale))
+    (c1, t1, T1, R1, L1, s1), (c2, t2, T2, R2, L2, s2), (c3, t3, T3, R3, L3, s3) = results
+    assert s1 > 1.5 and s2 == 1.0 and s3 == pytest.approx(s1)  # rescaled at every stop but in the second run
+    assert c1 == c2 == c3 and t1 == pytest.approx(t2, rel=1e-13) and t1 == pytest.approx(t3, rel=1e-13)
+    for x1, x2, x3 in ((T1, T2, T3), (R1, R2, R3), (L1, L2, L3)):
+        assert x1 == pytest.approx(x2, rel=1e-9) and x1 == pytest.approx(x3, rel=1e-9)
+
+
+def test_rescaling_past_the_default_factor():
+    """A run that cools T by more than 1e4 (e = 0.3, 33 collisions per particle) with the
+    default rescale factor: stepped rescales (by 100) and stays on edmd's path from the same
+    start; by then chaos has parted the two by a few percent (round-off grows about tenfold
+    per collision per particle), so the check is loose, but a rescale that forgot the spins
+    or the clocks would be off by orders of magnitude."""
+    scene, fresh = start(n=300, e=0.3, beta=0.0, seed=16, extra="tc = 1e-4")
+    a, b = edmd(scene, fresh()), stepped(scene, fresh())
+    o0 = b.observables()
+    e0 = o0["kinetic_energy_translational"] + o0["kinetic_energy_rotational"]
+    t_end = 1000 * theory.mean_free_time(0.1, 1.0)
+    for eng in (a, b):
+        eng.advance(until_time=t_end)
+    (Ta, Ra), (Tb, Rb) = a.temperatures(), b.temperatures()
+    assert Ta < 1e-4 and b.state.velocity_scale >= 100.0 and a.state.velocity_scale >= 100.0
+    assert abs(math.log(Tb / Ta)) < 0.3 and abs(math.log(Rb / Ra)) < 0.3
+    assert abs(b.collisions / a.collisions - 1) < 0.05
+    ob = b.observables()
+    assert abs(ob["kinetic_energy_translational"] + ob["kinetic_energy_rotational"] + b.energy_lost - e0) / e0 < 1e-10
+    assert state_closest_distance(b.state) > 1.0 - 1e-9
+
+
+def time_at_collisions(s: float, e: float, beta: float, phi: float) -> float:
+    """The theory's time at which a gas from T = R = 1 has had s collisions per particle:
+    the integral of ds / omega_E(T(s)) (docs/model.md, collisions as the clock)."""
+    grid = np.linspace(0.0, s, 2001)
+    T, _ = theory.temperatures_vs_collisions(grid, e, beta, 0.4, 1.0, 1.0)
+    dtds = 1.0 / (theory.enskog_collision_rate(phi, 1.0) * np.sqrt(T))
+    return float(np.sum(0.5 * (dtds[1:] + dtds[:-1]) * np.diff(grid)))
 
 
 @pytest.mark.parametrize("rule", ["exact", "mutual"])
 def test_cooling_agrees_with_edmd(rule):
-    """T and R vs collisions per particle, divided by the theory at the measured s (the two
-    engines stop at slightly different s), agree within the seeds' combined error bars."""
-    n, points = 300, (1.0, 2.0, 3.0, 4.0)
-    ratios = {"edmd": [], "stepped": []}
-    for seed in (11, 12, 13):
-        scene, fresh = start(n=n, e=0.9, beta=0.0, seed=seed, rule=rule)
-        for name, eng in (("edmd", edmd(scene, fresh())), ("stepped", stepped(scene, fresh()))):
-            curve = cooling_curve(eng, n, points)
-            T_th, R_th = theory.temperatures_vs_collisions(curve[:, 0], 0.9, 0.0, 0.4, 1.0, 1.0)
-            ratios[name].append(np.concatenate([curve[:, 1] / T_th, curve[:, 2] / R_th]))
-    a, b = np.array(ratios["edmd"]), np.array(ratios["stepped"])
-    err = np.sqrt(a.std(axis=0, ddof=1) ** 2 / 3 + b.std(axis=0, ddof=1) ** 2 / 3)
-    assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) <= 3 * err + 1e-3)
+    """T and R of stepped against edmd at the same time (about 4 collisions per particle),
+    both from the same initial state, paired seed by seed: the mean of the 8 differences of
+    ln T (and of ln R) must be within t_limit(8) = 4.5 standard errors of zero, the error
+    taken from the spread of the differences themselves (significance.py).
+
+    The spread (N = 1000, e = 0.9, beta = 0, step 0.25 mean free times, measured over seeds
+    101-132) is 0.59 % for ln T and 0.78 % for ln R in mutual mode, so the test detects (95 %)
+    an error of 1.3 % in T and 1.7 % in R; stepped's collision rule with e - 0.02 puts T 4.7 %
+    off. Pairing matters: edmd alone scatters by 2.2 % in ln T and 2.8 % in ln R from seed to
+    seed, so independent runs would need 14 times the seeds. In exact mode the two runs are
+    the same to round-off until chaos amplifies it (about
+    20 collisions per particle), so the differences are below 1e-12 here and the limit is
+    the floor of 1e-6."""
+    n, phi, e, beta = 1000, 0.1, 0.9, 0.0
+    t_end = time_at_collisions(4.0, e, beta, phi)
+    diffs = []
+    for seed in range(11, 19):
+        scene, fresh = start(n=n, phi=phi, e=e, beta=beta, seed=seed, rule=rule)
+        logs = []
+        for eng in (edmd(scene, fresh()), stepped(scene, fresh())):
+            eng.advance(until_time=t_end)
+            assert eng.time == pytest.approx(t_end, rel=1e-12)
+            logs.append(np.log(eng.temperatures()))
+        diffs.append(logs[1] - logs[0])
+    diffs = np.array(diffs)
+    for column, name in enumerate(("ln T", "ln R")):
+        check_mean(diffs[:, column], 0.0, floor=1e-6, label=f"{rule}: stepped - edmd, {name}")
 
 
 def test_mutual_counts_violations_growing_with_step():
