@@ -1,0 +1,280 @@
+"""Planted errors: a pytest plugin that puts one known error into granular before Taichi
+compiles any kernel, so that ``run_planted.py`` can show which tests catch it.
+
+    PYTHONPATH=tests/power python -m pytest -p plant --plant NAME tests/...
+
+A plant replaces a function in the module that calls it (Taichi reads a kernel's globals
+when it compiles the kernel, so the replacement is compiled in; the reference engine keeps
+the true function), or a function of the theory, or a method of the movie writer. Nothing
+in ``granular/`` knows about plants. ``--plant none`` plants nothing (the baseline).
+
+The errors (``PLANTS``), each the size the statistical tests claim to resolve:
+
+- ``restitution_stepped`` / ``restitution_edmd``: that engine's collision rule uses
+  e - 0.02 (the other engine and the theory keep e);
+- ``tangential_edmd``: edmd's rule uses beta - 0.02;
+- ``contact_value``: the theory's g(a) (Carnahan-Starling) 2 % high;
+- ``cooling_rate``: the theory's cooling rates 3 % high (A, B, C of docs/model.md and the
+  initial rates; the asymptotic ratio r does not change);
+- ``dropped_collision_edmd`` / ``dropped_collision_stepped``: one collision in a thousand is
+  not resolved, and the pair passes through each other (a pair in contact never collides);
+- ``verlet_pair_stepped``: one pair of spheres in a thousand never enters stepped's Verlet
+  lists (so stepped never sees it collide, nor overlap);
+- ``rescale_stepped``: stepped's rescale scales the velocities but not the spins;
+- ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
+- ``orientation_stepped``: stepped turns orientations the wrong way;
+- ``movie_channels``: movies are written in BGR order;
+- ``movie_frame_order``: movie frames are written in swapped pairs.
+"""
+
+
+import dataclasses
+import importlib.util
+import inspect
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import taichi as ti
+
+import granular.collision
+import granular.motion
+import granular.theory
+
+RESTITUTION_ERROR = 0.02
+TANGENTIAL_ERROR = 0.02
+CONTACT_VALUE_ERROR = 0.02
+COOLING_RATE_ERROR = 0.03
+DROP_EVERY = 1000
+
+_resolve = granular.collision.resolve
+_contact_time = granular.motion.contact_time
+_turn_quaternion = granular.motion.turn_quaternion
+
+
+# --------------------------------------------------------------------------- Taichi functions
+@ti.func
+def resolve_low_restitution(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
+                            rough: ti.template(), friction: ti.template()):
+    return _resolve(n, v1, v2, w1, w2, e - RESTITUTION_ERROR, beta, mu, k, elastic_normal, rough, friction)
+
+
+@ti.func
+def resolve_low_tangential(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
+                           rough: ti.template(), friction: ti.template()):
+    return _resolve(n, v1, v2, w1, w2, e, beta - TANGENTIAL_ERROR, mu, k, elastic_normal, rough, friction)
+
+
+@ti.func
+def resolve_without_friction(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
+                             rough: ti.template(), friction: ti.template()):
+    return _resolve(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal, rough, False)
+
+
+@ti.func
+def dropped(n, v1, v2):
+    """One collision in DROP_EVERY, picked by the low digits of the normal velocity (so the
+    same collision is dropped again when a run is repeated)."""
+    x = ti.abs(n.dot(v1 - v2)) * 1e7
+    return x - ti.floor(x) < 1.0 / DROP_EVERY
+
+
+@ti.func
+def resolve_dropping(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal,
+                     rough: ti.template(), friction: ti.template()):
+    dv, dw, de = _resolve(n, v1, v2, w1, w2, e, beta, mu, k, elastic_normal, rough, friction)
+    if dropped(n, v1, v2):
+        dv = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        dw = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        de = 0.0
+    return dv, dw, de
+
+
+@ti.func
+def contact_time_passing(dr, dv, t):
+    """As motion.contact_time, but a pair already in contact or overlapping never collides
+    (it passes through)."""
+    result = math.inf
+    if dr.dot(dr) - 1.0 > 1e-12:
+        result = _contact_time(dr, dv, t)
+    return result
+
+
+@ti.func
+def turn_quaternion_backwards(q, w, dt):
+    return _turn_quaternion(q, w, -dt)
+
+
+@ti.func
+def pair_dropped(a, b):
+    """One pair of sphere slots in DROP_EVERY (a hash of the two, either order)."""
+    lo = ti.cast(ti.min(a, b), ti.i64)
+    hi = ti.cast(ti.max(a, b), ti.i64)
+    h = ((lo * ti.i64(100003) + hi) % ti.i64(1000003)) * ti.i64(40503) % ti.i64(1000003)
+    return h % DROP_EVERY == 0
+
+
+# --------------------------------------------------------------------------- plants
+def _stepped():
+    import granular.engines.stepped as stepped
+    return stepped
+
+
+def _edmd():
+    import granular.engines.edmd as edmd
+    return edmd
+
+
+def plant_restitution_stepped() -> None:
+    _stepped().resolve = resolve_low_restitution
+
+
+def plant_restitution_edmd() -> None:
+    _edmd().resolve = resolve_low_restitution
+
+
+def plant_tangential_edmd() -> None:
+    _edmd().resolve = resolve_low_tangential
+
+
+def plant_contact_value() -> None:
+    true = granular.theory.contact_value
+    granular.theory.contact_value = lambda phi: (1.0 + CONTACT_VALUE_ERROR) * true(phi)
+
+
+def plant_cooling_rate() -> None:
+    th = granular.theory
+    coefficients, initial_rates = th.coefficients, th.initial_rates
+    f = 1.0 + COOLING_RATE_ERROR
+
+    def faster_coefficients(*args, **kwargs):
+        c = coefficients(*args, **kwargs)
+        return dataclasses.replace(c, A=f * c.A, B=f * c.B, C=f * c.C)
+
+    def faster_initial_rates(*args, **kwargs):
+        return tuple(f * x for x in initial_rates(*args, **kwargs))
+
+    th.coefficients, th.initial_rates = faster_coefficients, faster_initial_rates
+
+
+def plant_dropped_collision_edmd() -> None:
+    edmd = _edmd()
+    edmd.resolve, edmd.contact_time = resolve_dropping, contact_time_passing
+
+
+def plant_dropped_collision_stepped() -> None:
+    stepped = _stepped()
+    stepped.resolve, stepped.contact_time = resolve_dropping, contact_time_passing
+
+
+def plant_verlet_pair_stepped() -> None:
+    """stepped.pair_slots with one more condition on a pair: its source is rewritten and
+    compiled from a file of its own (Taichi needs a function's source), in a module that sees
+    what the stepped module sees."""
+    stepped = _stepped()
+    source = inspect.getsource(stepped.pair_slots)
+    test = "if dr.dot(dr) < cut2:"
+    if source.count(test) != 1:
+        raise RuntimeError(f"cannot plant verlet_pair_stepped: stepped.pair_slots no longer has {test!r}")
+    source = source.replace(test, "j = sorted_ids[s]\n        if dr.dot(dr) < cut2 and not pair_dropped(i, j):")
+    folder = Path(tempfile.mkdtemp(prefix="granular_plant_"))
+    path = folder / "planted_pair_slots.py"
+    path.write_text("import granular.engines.stepped as _stepped\n"
+                    "globals().update({k: v for k, v in vars(_stepped).items() if not k.startswith('__')})\n"
+                    "from plant import pair_dropped\n\n" + source)
+    spec = importlib.util.spec_from_file_location("planted_pair_slots", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["planted_pair_slots"] = module
+    spec.loader.exec_module(module)
+    stepped.pair_slots = module.pair_slots
+
+
+def plant_rescale_stepped() -> None:
+    stepped = _stepped()
+    scale = stepped.scale_velocities
+
+    def scale_but_not_spins(factor, drift, vel, spin, clock, rough, real):
+        return scale(factor, drift, vel, spin, clock, False, real)
+
+    stepped.scale_velocities = scale_but_not_spins
+
+
+def plant_friction_stepped() -> None:
+    _stepped().resolve = resolve_without_friction
+
+
+def plant_orientation_stepped() -> None:
+    _stepped().turn_quaternion = turn_quaternion_backwards
+
+
+def plant_movie_channels() -> None:
+    from granular.render.movie import MovieWriter
+
+    write = MovieWriter.write
+
+    def write_bgr(self, frame):
+        order = [2, 1, 0, 3][:frame.shape[-1]]
+        return write(self, np.ascontiguousarray(frame[..., order]))
+
+    MovieWriter.write = write_bgr
+
+
+def plant_movie_frame_order() -> None:
+    from granular.render.movie import MovieWriter
+
+    write, close = MovieWriter.write, MovieWriter.close
+
+    def write_swapped(self, frame):
+        held = getattr(self, "_planted_held", None)
+        if held is None:
+            self._planted_held = frame.copy()
+            return
+        write(self, frame)
+        write(self, held)
+        self._planted_held = None
+
+    def close_flushing(self, *args, **kwargs):
+        held = getattr(self, "_planted_held", None)
+        if held is not None:
+            self._planted_held = None
+            write(self, held)
+        return close(self, *args, **kwargs)
+
+    MovieWriter.write, MovieWriter.close = write_swapped, close_flushing
+
+
+PLANTS = {
+    "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
+    "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
+    "tangential_edmd": (plant_tangential_edmd, "edmd's collision rule uses beta - 0.02"),
+    "contact_value": (plant_contact_value, "the theory's g(a) 2 % high"),
+    "cooling_rate": (plant_cooling_rate, "the theory's cooling rates 3 % high"),
+    "dropped_collision_edmd": (plant_dropped_collision_edmd,
+                               "edmd: one collision in 1000 not resolved (the pair passes through)"),
+    "dropped_collision_stepped": (plant_dropped_collision_stepped,
+                                  "stepped: one collision in 1000 not resolved (the pair passes through)"),
+    "verlet_pair_stepped": (plant_verlet_pair_stepped, "stepped: one pair in 1000 missing from the Verlet lists"),
+    "rescale_stepped": (plant_rescale_stepped, "stepped's rescale leaves the spins unscaled"),
+    "friction_stepped": (plant_friction_stepped, "stepped ignores Walton friction"),
+    "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),
+    "movie_channels": (plant_movie_channels, "movies written in BGR order"),
+    "movie_frame_order": (plant_movie_frame_order, "movie frames written in swapped pairs"),
+}
+
+
+def pytest_addoption(parser) -> None:
+    parser.addoption("--plant", default="none", choices=("none", *PLANTS),
+                     help="the planted error (tests/power/plant.py)")
+
+
+def pytest_configure(config) -> None:
+    name = config.getoption("--plant")
+    if name != "none":
+        PLANTS[name][0]()
+
+
+def pytest_report_header(config) -> str:
+    name = config.getoption("--plant")
+    return f"planted error: {name}" + (f" ({PLANTS[name][1]})" if name != "none" else "")
