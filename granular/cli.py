@@ -180,7 +180,13 @@ def _stress(args) -> int:
     if unknown:
         print(f"granular: error: unknown stress case {unknown[0]!r}; cases: {', '.join(known)}", file=sys.stderr)
         return 2
-    outcomes = run_stress(args.out, quick=args.quick, names=args.cases, n=args.n)
+    from .scene import SceneError
+
+    try:
+        outcomes = run_stress(args.out, quick=args.quick, names=args.cases, n=args.n)
+    except SceneError as err:  # --n too small for a case's box, say
+        _error(f"--n {args.n}: {err}")
+        return 2
     return 0 if all(o.passed for o in outcomes) else 1
 
 

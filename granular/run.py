@@ -57,6 +57,19 @@ def _short_source_positions() -> None:
         ASTTransformerContext.get_pos_info = position
 
 
+def _cuda_driver_loads() -> bool:
+    """Can the CUDA driver library be loaded (what Taichi needs for arch=cuda)?"""
+    import ctypes
+
+    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll"):
+        try:
+            ctypes.CDLL(name)
+            return True
+        except OSError:
+            continue
+    return False
+
+
 def init_taichi(arch: str = "cpu") -> None:
     """Initialise Taichi once per process, f64 by default, on the named arch.
 
@@ -70,6 +83,9 @@ def init_taichi(arch: str = "cpu") -> None:
             raise RuntimeError(f"Taichi already runs on {_taichi_arch}; cannot switch to {arch} in one process")
         return
     target = ti.cpu if arch == "cpu" else ti.cuda
+    if arch != "cpu" and not _cuda_driver_loads():  # before Taichi, which would warn and fall back
+        raise NoDevice("engine.arch = 'gpu' needs a CUDA device, and this machine has no CUDA driver; "
+                       "use --arch cpu")
     _short_source_positions()
     ti.init(arch=target, default_fp=ti.f64, offline_cache=True, log_level=ti.WARN)
     if ti.lang.impl.current_cfg().arch != target:  # Taichi falls back to the CPU silently

@@ -270,6 +270,8 @@ def run_stress(out: Path, quick: bool = False, names: list[str] | None = None, n
     init_taichi("cpu")
     n = n or (300 if quick else 1000)
     chosen = [c for c in cases(quick) if names is None or c.name in names]
+    for case in chosen:  # every case's scene checked before anything runs (a SceneError names the field)
+        case.scene(n)
     outcomes = []
     out.mkdir(parents=True, exist_ok=True)
     lines = [f"# granular stress ({'quick' if quick else 'full'}, N = {n}; engine edmd in f64, but "

@@ -108,9 +108,8 @@ def test_temperature_ratio_stop_without_observers():
 
 
 def one_line_error(result, *fragments):
-    """Exit status 2, one line on stderr holding every fragment, no traceback (Taichi's own
-    log lines, "[W ...]", aside: it warns when it finds no CUDA)."""
-    lines = [line for line in result.stderr.strip().splitlines() if not line.startswith("[W ")]
+    """Exit status 2, one line on stderr holding every fragment, no traceback."""
+    lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, (result.returncode, result.stderr)
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
     for fragment in fragments:
@@ -158,6 +157,9 @@ def test_stress_exit_status(tmp_path):
     assert "**FAIL**" in (tmp_path / "fail" / "stress.md").read_text()
     one_line_error(granular("stress", "--case", "bogus", "--out", str(tmp_path / "never")),
                    "unknown stress case 'bogus'", "beta_-0.99")
+    assert not (tmp_path / "never").exists()
+    one_line_error(granular("stress", "--quick", "--n", "5", "--out", str(tmp_path / "never")),
+                   "--n 5", "system.n = 5 is too small")
     assert not (tmp_path / "never").exists()
 
 
