@@ -1,5 +1,6 @@
-"""The ``granular`` command: ``run`` a scene, ``resume`` a run, list the shipped ``scenes``,
-``render`` snapshots again, ``stress`` the engine, ``validate`` the physics, ``bench`` its speed.
+"""The ``granular`` command: ``run`` a scene, ``resume`` a run, ``sweep`` a grid of scenes, list
+the shipped ``scenes``, ``render`` snapshots again, ``stress`` the engine, ``validate`` the
+physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
 written), 1 on a failure during the run, 128 + the signal's number when SIGINT (130) or
@@ -206,19 +207,32 @@ def _add_validate(sub) -> None:
                                    "grid, Enskog rate, t^-2 law, both engines); writes validation.md and PNGs.")
     p.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
     p.add_argument("--out", type=Path, default=Path("renders") / "validation", help="report folder")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    from .runner import add_cluster_arguments
+
+    add_cluster_arguments(p)
     p.add_argument("--section", dest="sections", action="append", choices=SECTION_NAMES,
                    help="run only this section (repeatable)")
     p.add_argument("--resume", action="store_true", help="reuse the runs already in OUT/runs.jsonl")
 
 
+def _cluster(args):
+    """The cluster the command line names, or None after saying on stderr what is wrong."""
+    from .runner import ClusterError, cluster_from_arguments
+
+    try:
+        return cluster_from_arguments(args)
+    except ClusterError as err:
+        print(f"granular: error: {err}", file=sys.stderr)
+        return None
+
+
 def _validate(args) -> int:
     from .validation.report import run_validation
 
-    if not _at_least_one("--workers", args.workers):
+    cluster = _cluster(args)
+    if cluster is None:
         return 2
-    return run_validation(args.out, quick=args.quick, workers=args.workers, sections=args.sections,
-                          resume=args.resume)
+    return run_validation(args.out, quick=args.quick, cluster=cluster, sections=args.sections, resume=args.resume)
 
 
 def _add_bench(sub) -> None:
@@ -230,14 +244,16 @@ def _add_bench(sub) -> None:
     p.add_argument("--only", dest="sections", nargs="+", metavar="SECTION",
                    help="run only these sections: throughput, features, tradeoff (run time against error, "
                         "written to OUT/tradeoff/)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes for the tradeoff study (default: one per core)")
+    from .runner import add_cluster_arguments
+
+    add_cluster_arguments(p, "tradeoff study's runs")
     p.add_argument("--repeats", type=int, help="timed repeats per measurement (default 5 edmd / 3 stepped, "
                                                "quick 3 / 2)")
 
 
 def _bench(args) -> int:
     from .bench import SECTIONS
+    from .runner import ClusterError
 
     known = SECTIONS + ("tradeoff",)
     unknown = [s for s in (args.sections or []) if s not in known]
@@ -245,7 +261,8 @@ def _bench(args) -> int:
         print(f"granular: error: unknown bench section {unknown[0]!r}; sections: {', '.join(known)}",
               file=sys.stderr)
         return 2
-    if not (_at_least_one("--workers", args.workers) and _at_least_one("--repeats", args.repeats)):
+    cluster = _cluster(args)
+    if cluster is None or not _at_least_one("--repeats", args.repeats):
         return 2
     if args.out.exists() and not args.out.is_dir():
         print(f"granular: error: --out {args.out} exists and is not a folder", file=sys.stderr)
@@ -260,7 +277,10 @@ def _bench(args) -> int:
         if "tradeoff" in chosen:
             from .tradeoff import run_tradeoff
 
-            run_tradeoff(args.out / "tradeoff", quick=args.quick, workers=args.workers)
+            run_tradeoff(args.out / "tradeoff", quick=args.quick, cluster=cluster)
+    except ClusterError as err:
+        print(f"granular: error: {err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"granular: interrupted; {args.out}/bench.json keeps what was measured", file=sys.stderr)
         return 1
@@ -278,6 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     _add_validate(sub)
     _add_bench(sub)
     from .render import rerender
+    from .sweep import run as sweep
+
+    sweep.add_arguments(sub.add_parser("sweep", help="every combination of a grid of scene values, one run each "
+                                                     "(on Dask workers)"))
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
     args = parser.parse_args(argv)
@@ -287,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
         return _resume(args)
     if args.command == "scenes":
         return _scenes(args)
+    if args.command == "sweep":
+        return sweep.command(args)
     if args.command == "render":
         return rerender.run(args)
     if args.command == "stress":

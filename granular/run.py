@@ -254,8 +254,9 @@ def _finish(sim, out_dir: Path | None, quiet: bool) -> dict:
         from .observers.energy_log import read_energy_log
         from .plots import energy_figure
 
-        write_text_safely(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
         energy_figure(sim.scene, read_energy_log(out_dir / "log.h5"), out_dir / "energy.png")
+        # last: a run is complete exactly when its summary is there (granular sweep --resume)
+        write_text_safely(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if not quiet:
         print_summary(summary)
     return summary

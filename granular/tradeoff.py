@@ -30,31 +30,32 @@ same three numbers are also given *paired*, against the edmd run of the same see
 overlap (largest over all chunk ends, in diameters) come from the stepped engine's counters.
 
 Wall time is the engine's ``advance`` calls only (kernels are compiled before, in a warm-up
-per worker). Runs go to parallel worker processes (spawn, Taichi initialised once in each);
+per worker). Runs go through the runner (:mod:`granular.runner`: Dask workers, Taichi initialised
+and every kernel compiled once in each);
 ``OUT/tradeoff.json`` and ``OUT/tradeoff.md`` are rewritten after every finished run, so a study
 cut short keeps what it has. Outputs: ``tradeoff.json``, ``tradeoff.md`` (the table and the recommended default),
 ``tradeoff.png`` (error against wall time, log-log, with the Pareto front; the T(s) deviations;
 the R/T(s) curves).
 
-    granular bench --only tradeoff [--quick] [--out DIR] [--workers K]   (writes DIR/tradeoff/)
+    granular bench --only tradeoff [--quick] [--out DIR] [--workers K | --scheduler ADDRESS]
+                                                                       (writes DIR/tradeoff/)
 """
 
 from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__, theory
 from .machine import cpu_model
-
+from .runner import Cluster, Runner
 
 
 # --------------------------------------------------------------------------- what is run
@@ -522,48 +523,41 @@ def _machine() -> str:
     return f"{cpu_model()}, {os.cpu_count()} cores, Taichi CPU, f64"
 
 
-def run_tradeoff(out: Path, quick: bool = False, workers: int | None = None, seeds: int | None = None,
+def run_tradeoff(out: Path, quick: bool = False, cluster: Cluster | None = None, seeds: int | None = None,
                  n: int | None = None, *, temperature_ratio: float | None = None,
                  settings: list[Setting] | None = None, shared_machine: bool = False) -> dict:
-    """Run the study (every setting on every seed), write the report; returns the study dict."""
+    """Run the study (every setting on every seed) on ``cluster`` (default: a local cluster, one
+    worker per core), write the report; returns the study dict."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     task = _task_for(quick, n, temperature_ratio)
     settings = settings or settings_for(quick)
     seed_list = list(range(1, (seeds or (2 if quick else 3)) + 1))
-    workers = workers or os.cpu_count() or 1
-    study = dict(mode="quick" if quick else "full", version=__version__, task=asdict(task),
-                 box_length=task.box_length(), task_note=task_note(task), machine=_machine(), workers=workers,
-                 shared_machine=shared_machine, seeds=seed_list, settings=[s.name for s in settings],
-                 missing=MISSING, runs=[], analysis=None, started=time.strftime("%Y-%m-%d %H:%M:%S"))
-    # slowest first (small steps), edmd early so that a study cut short can still be analysed
-    jobs = [(st, seed) for st in sorted(settings, key=lambda s: (s.engine != "edmd", s.step_fraction or 0))
-            for seed in seed_list]
-    start = time.perf_counter()
+    with Runner(cluster or Cluster(), warm_up=partial(_warm_up, task)) as runner:
+        out.mkdir(parents=True, exist_ok=True)
+        workers = runner.workers  # (a local cluster: its size; an existing scheduler: its workers now)
+        study = dict(mode="quick" if quick else "full", version=__version__, task=asdict(task),
+                     box_length=task.box_length(), task_note=task_note(task), machine=_machine(), workers=workers,
+                     shared_machine=shared_machine, seeds=seed_list, settings=[s.name for s in settings],
+                     missing=MISSING, runs=[], analysis=None, started=time.strftime("%Y-%m-%d %H:%M:%S"))
+        # slowest first (small steps), edmd early so that a study cut short can still be analysed
+        jobs = [(st, seed) for st in sorted(settings, key=lambda s: (s.engine != "edmd", s.step_fraction or 0))
+                for seed in seed_list]
+        start = time.perf_counter()
 
-    def record(result: dict) -> None:
-        study["runs"].append(result)
-        study["analysis"] = analyse(task, settings, study["runs"])
-        study["elapsed_seconds"] = time.perf_counter() - start
-        (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
-        write_report(out, study)  # the figure only at the end
-        print(f"  {result['setting']:22s} seed {result['seed']}: {result['wall_seconds']:7.2f} s, "
-              f"{result['collisions']} collisions, s_stop {result['s_stop']:.3f}, "
-              f"violations {result['violations']}, repairs {result['repairs']}", flush=True)
+        def record(result: dict) -> None:
+            study["runs"].append(result)
+            study["analysis"] = analyse(task, settings, study["runs"])
+            study["elapsed_seconds"] = time.perf_counter() - start
+            (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
+            write_report(out, study)  # the figure only at the end
+            print(f"  {result['setting']:22s} seed {result['seed']}: {result['wall_seconds']:7.2f} s, "
+                  f"{result['collisions']} collisions, s_stop {result['s_stop']:.3f}, "
+                  f"violations {result['violations']}, repairs {result['repairs']}", flush=True)
 
-    print(f"tradeoff ({study['mode']}): N = {task.n}, {len(settings)} settings x {len(seed_list)} seeds, "
-          f"{workers} workers", flush=True)
-    if workers == 1:
-        _warm_up(task)
-        for st, seed in jobs:
-            record(run_one(task, st, seed))
-    else:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_warm_up,
-                                 initargs=(task,)) as pool:
-            futures = [pool.submit(run_one, task, st, seed) for st, seed in jobs]
-            for future in as_completed(futures):
-                record(future.result())
+        print(f"tradeoff ({study['mode']}): N = {task.n}, {len(settings)} settings x {len(seed_list)} seeds, "
+              f"{workers} workers", flush=True)
+        for outcome in runner.run(run_one, [(task, st, seed) for st, seed in jobs]):
+            record(outcome.result())
     study["elapsed_seconds"] = time.perf_counter() - start
     (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
     write_report(out, study)

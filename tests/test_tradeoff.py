@@ -3,12 +3,13 @@
 import json
 import math
 
+from granular.runner import Cluster
 from granular.tradeoff import Setting, pareto, run_tradeoff
 
 
 def test_tiny_tradeoff_writes_its_report(tmp_path):
     settings = [Setting("edmd"), Setting("stepped", "mutual", 1.0), Setting("stepped", "exact", 1.0, "f32")]
-    study = run_tradeoff(tmp_path, quick=True, workers=1, seeds=2, n=300, temperature_ratio=0.1,
+    study = run_tradeoff(tmp_path, quick=True, cluster=Cluster(workers=1), seeds=2, n=300, temperature_ratio=0.1,
                          settings=settings)
     for name in ("tradeoff.json", "tradeoff.md", "tradeoff.png"):
         assert (tmp_path / name).stat().st_size > 0

@@ -1,4 +1,5 @@
-"""Run the validation jobs in worker processes and write the report as results arrive.
+"""Run the validation jobs through the runner (:mod:`granular.runner`) and write the report as
+results arrive.
 
 Every finished run is appended to ``OUT/runs.jsonl`` at once, and the report
 (``OUT/validation.md`` and its PNGs) is rewritten whenever a section has all its runs and at
@@ -8,11 +9,8 @@ the end, also after an interrupt: a partly finished report keeps what it has, an
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import datetime
 import json
-import multiprocessing
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -21,6 +19,7 @@ from typing import Callable
 
 from .. import __version__
 from ..machine import describe
+from ..runner import Cluster, ClusterError, Runner
 from . import engines, figures, rates, ratio
 from .jobs import Job, run_job
 
@@ -76,22 +75,31 @@ def write_report(out: Path, chosen: list[Section], planned: dict[str, list[Job]]
     tmp.replace(out / "validation.md")
 
 
-def run_validation(out: Path, quick: bool = False, workers: int | None = None,
+def run_validation(out: Path, quick: bool = False, cluster: Cluster | None = None,
                    sections: list[str] | None = None, resume: bool = False) -> int:
-    """Run the chosen sections (all by default); returns the exit status (0, or 1 if interrupted)."""
+    """Run the chosen sections (all by default) on ``cluster`` (default: a local cluster, one
+    worker per core); returns the exit status (0, 1 if interrupted, 2 if the cluster cannot be had)."""
     chosen = [s for s in SECTIONS if sections is None or s.name in sections]
     planned = {s.name: s.jobs(quick) for s in chosen}
-    workers = workers or os.cpu_count() or 1
+    cluster = cluster or Cluster()
+    try:
+        runner = Runner(cluster).__enter__()
+    except ClusterError as err:
+        print(f"granular: error: {err}", file=sys.stderr)
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     runs_file = out / "runs.jsonl"
     results = _load(runs_file) if resume else {}
     if not resume and runs_file.exists():
         runs_file.unlink()
     todo = [j for s in chosen for j in planned[s.name] if j.key not in results]
+    workers = max(runner.workers, 1)
     minutes = sum(s.minutes_full for s in chosen) * (2.0 / workers) * (0.15 if quick else 1.0)
     print(f"granular validate ({'quick' if quick else 'full'}): {len(todo)} runs in "
-          f"{len(chosen)} sections on {workers} worker(s); about {minutes:.0f} min on a 2-core machine. "
-          f"Report: {out / 'validation.md'}", flush=True)
+          f"{len(chosen)} sections {cluster.describe()} ({workers} worker(s)); about {minutes:.0f} min on a "
+          f"2-core machine. Report: {out / 'validation.md'}", flush=True)
+    if runner.dashboard:
+        print(f"  Dask dashboard: {runner.dashboard}", flush=True)
     started = time.time()
     remaining = {s.name: {j.key for j in planned[s.name]} - set(results) for s in chosen}
 
@@ -109,23 +117,13 @@ def run_validation(out: Path, quick: bool = False, workers: int | None = None,
 
     interrupted = False
     try:
-        if workers == 1:
-            for job in todo:
-                arrived(run_job(job))
-        else:
-            context = multiprocessing.get_context("spawn")
-            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-                futures = [pool.submit(run_job, job) for job in todo]
-                try:
-                    for future in cf.as_completed(futures):
-                        arrived(future.result())
-                except KeyboardInterrupt:
-                    for f in futures:
-                        f.cancel()
-                    raise
+        for outcome in runner.run(run_job, [(job,) for job in todo]):
+            arrived(outcome.result())
     except KeyboardInterrupt:
         interrupted = True
         print("granular validate: interrupted; the report keeps the runs that finished", file=sys.stderr)
+    finally:
+        runner.close()
     write_report(out, chosen, planned, results, quick, started, finished=not interrupted)
     print(f"granular validate: wrote {out / 'validation.md'} ({len(results)} runs, "
           f"{(time.time() - started) / 60:.1f} min)")

@@ -1,0 +1,281 @@
+"""The sweep file: a scene, fixed overrides and a grid, checked as strictly as a scene.
+
+::
+
+    scene = "validation_dilute"            # a shipped scene's name, or a path
+    description = "R/T against beta"       # optional
+    [set]                                  # fixed overrides, as --set takes them
+    "run.until_collisions_per_particle" = 100.0
+    [grid]                                 # every combination is one run
+    "collision.tangential_restitution" = [-0.5, 0.0, 0.5]
+    "system.seed" = [1, 2, 3]
+    [plot]                                 # optional: a summary field against the first axis
+    y = "ratio"
+
+Keys are ``section.key`` as ``--set`` takes them, quoted or as dotted TOML tables. Every
+point's scene is built (every field checked by :mod:`granular.schema`) before anything runs;
+the first problem raises :class:`SweepError` with one line naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..scene import Scene, SceneError, find_scene, load_scene_text
+from ..schema import param, parse_section
+from .table import plottable
+
+TOP_LEVEL_KEYS = ("scene", "description", "set", "grid", "plot")
+MAX_POINTS = 100_000
+_SAFE = re.compile(r"[^A-Za-z0-9._+=,-]")
+
+
+class SweepError(ValueError):
+    """A sweep file is malformed; the message names the field (one line)."""
+
+
+@dataclass(frozen=True)
+class PlotSettings:
+    """``[plot]``: summary fields against a grid axis, averaged over another (docs/sweeps.md)."""
+
+    y: tuple[str, ...] = param(doc="summary fields to plot, one panel each (columns of results.csv)")
+    x: str | None = param(None, doc="the grid key on the x axis (default: the first)")
+    over: str | None = param(None, doc="the grid key averaged over, for error bars (default: system.seed "
+                                       "when it is in the grid)")
+    log_x: bool = param(False)
+    log_y: bool = param(False)
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of a sweep: its grid values (as the scene checked them) and its scene."""
+
+    id: str
+    values: dict[str, Any]
+    scene: Scene
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A checked sweep file: the base scene's text, the fixed overrides, the grid, the points."""
+
+    path: Path
+    description: str
+    scene_name: str
+    scene_toml: str
+    fixed: tuple[str, ...]                  # 'section.key=value', as --set takes them
+    axes: dict[str, tuple]                  # grid key -> values, in the file's order
+    points: tuple[Point, ...]
+    plot: PlotSettings | None
+
+    @property
+    def name(self) -> str:
+        return self.path.stem
+
+    @property
+    def arch(self) -> str:
+        return self.points[0].scene.engine.arch
+
+
+# --------------------------------------------------------------------------- values
+
+
+def toml_literal(value: Any, where: str) -> str:
+    """A TOML value as ``--set`` reads it back (floats exactly: Python's repr round-trips)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_literal(v, where) for v in value) + "]"
+    raise SweepError(f"{where} must be a number, a string, true/false or a list, got {value!r}")
+
+
+def _flatten(table: dict, name: str, where: str) -> dict[str, Any]:
+    """{'section.key': value} from quoted keys or one level of dotted tables."""
+    if not isinstance(table, dict):
+        raise SweepError(f"{where}: [{name}] must be a table, got {table!r}")
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, dict) and "." not in key:
+            for sub, v in value.items():
+                if isinstance(v, dict):
+                    raise SweepError(f"{where}: [{name}] {key}.{sub} must be a value, not a table")
+                out[f"{key}.{sub}"] = v
+        elif "." in key:
+            out[key] = value
+        else:
+            raise SweepError(f"{where}: [{name}] key {key!r} must be written section.key (for example "
+                             f"\"system.{key}\")")
+    return out
+
+
+def _canonical(scene: Scene, key: str) -> Any:
+    section, field = key.split(".", 1)
+    return getattr(getattr(scene, section), field)
+
+
+def _slug(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, tuple):
+        return "+".join(_slug(v) for v in value)
+    return str(value)
+
+
+def point_id(values: dict[str, Any]) -> str:
+    """A stable, readable folder name from a point's grid values, e.g.
+    ``normal_restitution=0.7,seed=1``; a digest of the values is added where the name would
+    be long or its strings had to be changed."""
+    last = [key.split(".", 1)[1] for key in values]
+    names = [short if last.count(short) == 1 else key for key, short in zip(values, last)]
+    raw = ",".join(f"{name}={_slug(v)}" for name, v in zip(names, values.values()))
+    safe = _SAFE.sub("_", raw)
+    if safe == raw and len(raw) <= 120:
+        return raw
+    digest = hashlib.sha1(json.dumps(list(values.items()), default=list).encode()).hexdigest()[:10]
+    return f"{safe[:100]}-{digest}"
+
+
+# --------------------------------------------------------------------------- the file
+
+
+def _scene_file(spec: Any, sweep_path: Path, where: str) -> Path:
+    if spec is None:
+        raise SweepError(f"{where}: scene is required (a shipped scene's name, or a path)")
+    if not isinstance(spec, str) or not spec:
+        raise SweepError(f"{where}: scene must be a scene's name or a path, got {spec!r}")
+    beside = sweep_path.parent / spec
+    if beside.is_file():
+        return beside
+    try:
+        return find_scene(spec)
+    except SceneError as err:
+        raise SweepError(f"{where}: scene: {err}") from None
+
+
+def _plot(table: Any, axes: dict[str, tuple], where: str) -> PlotSettings | None:
+    if table is None:
+        return None
+    if isinstance(table, dict) and isinstance(table.get("y"), str):
+        table = {**table, "y": [table["y"]]}
+    try:
+        plot = parse_section(PlotSettings, table, "plot")
+    except SceneError as err:
+        raise SweepError(f"{where}: {err}") from None
+    if not plot.y:
+        raise SweepError(f"{where}: plot.y is empty: name at least one summary field")
+    for y in plot.y:
+        problem = plottable(y)
+        if problem:
+            raise SweepError(f"{where}: plot.y = {y!r}: {problem}")
+    keys = list(axes)
+    for name in ("x", "over"):
+        value = getattr(plot, name)
+        if value is not None and value not in axes:
+            near = difflib.get_close_matches(value, keys, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else f"; grid keys: {', '.join(keys)}"
+            raise SweepError(f"{where}: plot.{name} = {value!r} is not a key of [grid]{hint}")
+    x = plot.x or keys[0]
+    over = plot.over if plot.over is not None else ("system.seed" if "system.seed" in axes else None)
+    if over == x:
+        raise SweepError(f"{where}: plot.x and plot.over are both {x!r}: average over another grid key")
+    if plot.log_x and any(not isinstance(v, int | float) or isinstance(v, bool) or v <= 0 for v in axes[x]):
+        raise SweepError(f"{where}: plot.log_x needs positive numbers on the x axis ({x!r})")
+    if any(isinstance(v, bool) or not isinstance(v, int | float) for v in axes[x]):
+        raise SweepError(f"{where}: plot.x = {x!r} must be a grid key of numbers")
+    return dataclasses.replace(plot, x=x, over=over)
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and check a sweep file and build every point's scene (:class:`SweepError`)."""
+    path = Path(path)
+    where = str(path)
+    if not path.is_file():
+        raise SweepError(f"no sweep file '{path}'")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise SweepError(f"{where} is not valid TOML: {err}") from None
+    for key in data:
+        if key not in TOP_LEVEL_KEYS:
+            near = difflib.get_close_matches(key, TOP_LEVEL_KEYS, n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(TOP_LEVEL_KEYS)}"
+            raise SweepError(f"{where}: unknown key '{key}'{hint}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise SweepError(f"{where}: description must be a string")
+    scene_path = _scene_file(data.get("scene"), path, where)
+    scene_toml = scene_path.read_text()
+    scene_name = scene_path.stem
+
+    fixed_values = _flatten(data.get("set", {}), "set", where)
+    fixed = tuple(f"{k}={toml_literal(v, f'[set] {k}')}" for k, v in fixed_values.items())
+    if "grid" not in data:
+        raise SweepError(f"{where}: [grid] is required: at least one section.key with a list of values")
+    grid = _flatten(data["grid"], "grid", where)
+    if not grid:
+        raise SweepError(f"{where}: [grid] is empty: give at least one section.key with a list of values")
+    axes: dict[str, tuple] = {}
+    for key, values in grid.items():
+        if key in fixed_values:
+            raise SweepError(f"{where}: {key!r} is both in [set] and in [grid]")
+        if not isinstance(values, list):
+            raise SweepError(f"{where}: [grid] {key!r} must be a list of values, got {values!r}")
+        if not values:
+            raise SweepError(f"{where}: [grid] {key!r} = [] is empty: give at least one value")
+        axes[key] = tuple(values)
+    size = math.prod(len(v) for v in axes.values())
+    if size > MAX_POINTS:
+        raise SweepError(f"{where}: [grid] makes {size} points; at most {MAX_POINTS} in one sweep")
+
+    def build(overrides: list[str], table: str) -> Scene:
+        try:
+            return load_scene_text(scene_toml, scene_name, overrides)
+        except SceneError as err:
+            raise SweepError(f"{where} {table}: {err}") from None
+
+    build(list(fixed), "[set]")
+    literals: dict[str, list[str]] = {}
+    for key, values in axes.items():      # each value alone first, so the message names its key
+        literals[key] = []
+        seen: list[Any] = []
+        for value in values:
+            literal = f"{key}={toml_literal(value, f'[grid] {key}')}"
+            canonical = _canonical(build([*fixed, literal], "[grid]"), key)
+            if canonical in seen:
+                raise SweepError(f"{where}: [grid] {key!r} lists {value!r} twice")
+            seen.append(canonical)
+            literals[key].append(literal)
+
+    points, ids = [], set()
+    for combo in itertools.product(*(range(len(v)) for v in axes.values())):
+        overrides = [*fixed, *(literals[key][i] for key, i in zip(axes, combo))]
+        label = ", ".join(o.split("=", 1)[0] + "=" + o.split("=", 1)[1] for o in overrides[len(fixed):])
+        scene = build(overrides, f"[grid] point {label}")
+        values = {key: _canonical(scene, key) for key in axes}
+        pid = point_id(values)
+        if pid in ids:  # cannot happen for distinct canonical values; kept as a guard
+            raise SweepError(f"{where}: [grid] two points share the folder name {pid!r}")
+        ids.add(pid)
+        points.append(Point(pid, values, scene))
+    if len({p.scene.engine.arch for p in points}) > 1:
+        raise SweepError(f"{where}: [grid] engine.arch: one sweep runs on one arch")
+    return Sweep(path=path, description=description, scene_name=scene_name, scene_toml=scene_toml, fixed=fixed,
+                 axes=axes, points=tuple(points), plot=_plot(data.get("plot"), axes, where))

@@ -1,0 +1,135 @@
+"""The results of a sweep: one row per point in ``results.csv`` and ``results.parquet``, and
+the optional plot of a summary field against a grid axis with error bars over seeds.
+
+Columns: the grid keys as the sweep file names them, then every scalar of the point's
+``summary.json`` (nested tables flattened with dots, ``counters.events``; lists by index,
+``total_momentum.0``), then ``run`` (the point's folder, relative to the sweep's) and ``error``
+(empty, or why the point has no summary).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+# The numeric fields of summary.json (granular.run.summary_of) that [plot] y may name, besides
+# the engine's counters ("counters.<name>", which depend on the engine).
+SUMMARY_NUMBERS = (
+    "n", "packing_fraction", "seed", "time", "collisions", "collisions_per_particle", "wall_seconds",
+    "collisions_per_second", "temperature_translational", "temperature_rotational", "ratio", "ratio_theory",
+    "theory_at_same_collisions.temperature_translational", "theory_at_same_collisions.temperature_rotational",
+    "energy_lost", "energy_balance_relative_error", "total_momentum.0", "total_momentum.1", "total_momentum.2",
+)
+
+
+def plottable(name: str) -> str | None:
+    """Why ``name`` cannot be plotted (None if it can)."""
+    import difflib
+
+    if name in SUMMARY_NUMBERS or (name.startswith("counters.") and len(name) > len("counters.")):
+        return None
+    near = difflib.get_close_matches(name, SUMMARY_NUMBERS, n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return f"not a numeric field of summary.json (those, or counters.<name>){hint}"
+
+
+def flatten(summary: dict, prefix: str = "") -> dict[str, Any]:
+    """Every scalar of a summary, nested tables as ``a.b`` and lists as ``a.0``."""
+    out: dict[str, Any] = {}
+    for key, value in summary.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{name}."))
+        elif isinstance(value, list | tuple):
+            out.update(flatten({str(i): v for i, v in enumerate(value)}, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def rows(sweep, summaries: dict[str, dict], errors: dict[str, str]) -> list[dict]:
+    """One row per point of ``sweep`` that has a summary or an error, in the grid's order."""
+    out = []
+    for point in sweep.points:
+        if point.id not in summaries and point.id not in errors:
+            continue
+        row = {key: (list(v) if isinstance(v, tuple) else v) for key, v in point.values.items()}
+        if point.id in summaries:
+            row.update(flatten(summaries[point.id]))
+        row["run"] = f"runs/{point.id}"
+        row["error"] = errors.get(point.id, "")
+        out.append(row)
+    return out
+
+
+def write_tables(out: Path, table: list[dict]) -> None:
+    """``results.csv`` and ``results.parquet``, each replaced whole (never half written)."""
+    import pandas as pd
+
+    frame = pd.DataFrame(table)
+    for name, write in (("results.csv", lambda p: frame.to_csv(p, index=False)),
+                        ("results.parquet", lambda p: frame.to_parquet(p, index=False))):
+        tmp = out / f".{name}.tmp"
+        write(tmp)
+        os.replace(tmp, out / name)
+
+
+def read_table(path: Path):
+    """A sweep's results.csv or results.parquet as a pandas DataFrame."""
+    import pandas as pd
+
+    return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path, keep_default_na=False,
+                                                                                na_values=[""])
+
+
+def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
+    """``plot.png``: each ``[plot] y`` against ``x``, a line per combination of the other grid
+    keys, the mean over ``over`` with its standard error as error bars. None if nothing to plot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    plot = sweep.plot
+    good = [r for r in table if not r["error"]]
+    if plot is None or not good:
+        return None
+    others = [k for k in sweep.axes if k not in (plot.x, plot.over)]
+    fig, axes = plt.subplots(1, len(plot.y), figsize=(5.5 * len(plot.y), 4.2), squeeze=False,
+                             constrained_layout=True)
+    for ax, y in zip(axes[0], plot.y):
+        lines: dict[tuple, dict[float, list[float]]] = {}
+        for r in good:
+            value = r.get(y)
+            if value is None or (isinstance(value, float) and math.isnan(value)):
+                continue
+            line = tuple(str(r[k]) for k in others)
+            lines.setdefault(line, {}).setdefault(float(r[plot.x]), []).append(float(value))
+        if not lines:
+            ax.text(0.5, 0.5, f"no values of {y}", ha="center", va="center", transform=ax.transAxes)
+        for line, by_x in sorted(lines.items()):
+            xs = sorted(by_x)
+            mean = np.array([np.mean(by_x[x]) for x in xs])
+            sem = np.array([np.std(by_x[x], ddof=1) / math.sqrt(len(by_x[x])) if len(by_x[x]) > 1 else 0.0
+                            for x in xs])
+            label = ", ".join(f"{k.split('.', 1)[1]} = {v}" for k, v in zip(others, line)) or None
+            ax.errorbar(xs, mean, yerr=sem if plot.over else None, marker="o", capsize=3, label=label)
+        ax.set_xlabel(plot.x)
+        ax.set_ylabel(y)
+        if plot.log_x:
+            ax.set_xscale("log")
+        if plot.log_y:
+            ax.set_yscale("log")
+        if others:
+            ax.legend(fontsize=8)
+        if plot.over:
+            counts = sorted({len(v) for by_x in lines.values() for v in by_x.values()})
+            ax.set_title(f"mean ± standard error over {plot.over} ({'/'.join(map(str, counts))} runs)", fontsize=9)
+    fig.suptitle(f"granular sweep {sweep.name}: {sweep.description or sweep.scene_name}", fontsize=10)
+    path = out / "plot.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

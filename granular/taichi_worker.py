@@ -1,0 +1,61 @@
+"""Taichi on a Dask worker: one thread of its own, its pool sized, initialised once.
+
+Taichi's LLVM context must be used from the thread that made it, so every worker gets a
+one-thread executor named ``taichi`` and every run is annotated to go there (see
+:mod:`granular.runner`). Kept apart from the runner so that commands which never start a
+cluster do not import ``distributed``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from typing import Callable
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+TAICHI_EXECUTOR = "taichi"
+
+
+def start_taichi(arch: str, threads: int | None) -> None:
+    """Initialise Taichi in this thread on ``arch`` with a pool of ``threads`` (None: as the
+    environment says); a process whose Taichi already runs with another pool is refused."""
+    from . import run
+
+    if threads is not None:
+        if run._taichi_arch is None:
+            os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
+        else:
+            import taichi as ti
+
+            have = ti.lang.impl.current_cfg().cpu_max_num_threads
+            if arch == "cpu" and have != threads:
+                raise RuntimeError(f"Taichi already runs here with {have} threads; restart the workers to "
+                                   f"give it {threads}")
+    run.init_taichi(arch)
+
+
+class TaichiWorker(WorkerPlugin):
+    """Gives a worker one thread for Taichi (the ``taichi`` executor), initialises Taichi there
+    (``TI_CPU_MAX_NUM_THREADS`` set first) and runs ``warm_up`` there, once per registration.
+
+    Registered for every worker of the cluster, present and future (a worker restarted after a
+    crash is set up again before it takes a task). The thread is kept when the plugin is
+    registered again, since Taichi cannot move to another thread."""
+
+    def __init__(self, arch: str, threads: int | None, warm_up: Callable[[], None] | None = None):
+        self.arch, self.threads, self.warm_up = arch, threads, warm_up
+
+    async def setup(self, worker) -> None:
+        from distributed.threadpoolexecutor import ThreadPoolExecutor
+
+        executor = worker.executors.get(TAICHI_EXECUTOR)
+        if executor is None:
+            executor = ThreadPoolExecutor(1, thread_name_prefix="granular-taichi")
+            worker.executors[TAICHI_EXECUTOR] = executor
+        await asyncio.get_running_loop().run_in_executor(executor, self._start)
+
+    def _start(self) -> None:
+        start_taichi(self.arch, self.threads)
+        if self.warm_up is not None:
+            self.warm_up()
