@@ -30,6 +30,7 @@ from typing import Any, Callable, Iterator, Sequence
 PLUGIN_NAME = "granular-taichi"
 RETRIES = 2                     # a call that raises is tried this many more times
 CONNECT_TIMEOUT = "30s"         # reaching an existing scheduler
+DASHBOARD_TIMEOUT = 3.0         # seconds to ask whether the scheduler serves its dashboard
 
 
 class ClusterError(RuntimeError):
@@ -197,12 +198,21 @@ class Runner:
 
     @property
     def dashboard(self) -> str | None:
-        """The Dask dashboard's address, when the scheduler serves one."""
-        if self._client is None:
+        """The Dask dashboard's address, when the scheduler serves one (its HTTP server answers
+        without the dashboard when bokeh is missing or the dashboard is switched off, so ask)."""
+        if self._client is None or "dashboard" not in self._client.scheduler_info().get("services", {}):
             return None
-        if "dashboard" not in self._client.scheduler_info().get("services", {}):
-            return None
-        return self._client.dashboard_link
+        import urllib.error
+        import urllib.request
+
+        link = self._client.dashboard_link
+        try:
+            with urllib.request.urlopen(link, timeout=DASHBOARD_TIMEOUT):
+                return link
+        except urllib.error.HTTPError:
+            return None                          # the HTTP server without the dashboard
+        except (OSError, ValueError):
+            return f"{link} (not reachable from here)"
 
     # -- running
 

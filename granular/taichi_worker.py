@@ -15,6 +15,9 @@ from typing import Callable
 from distributed.diagnostics.plugin import WorkerPlugin
 
 TAICHI_EXECUTOR = "taichi"
+# Dask's statistical profiler walks the running thread's stack every 10 ms; with one Taichi
+# thread it made short validation runs (N = 1000) 3 to 10 times slower here, so it is stopped.
+PROFILER_CALLBACKS = ("profile", "profile-cycle")
 
 
 def start_taichi(arch: str, threads: int | None) -> None:
@@ -37,7 +40,8 @@ def start_taichi(arch: str, threads: int | None) -> None:
 
 class TaichiWorker(WorkerPlugin):
     """Gives a worker one thread for Taichi (the ``taichi`` executor), initialises Taichi there
-    (``TI_CPU_MAX_NUM_THREADS`` set first) and runs ``warm_up`` there, once per registration.
+    (``TI_CPU_MAX_NUM_THREADS`` set first) and runs ``warm_up`` there, once per registration;
+    stops the worker's statistical profiler (see ``PROFILER_CALLBACKS``).
 
     Registered for every worker of the cluster, present and future (a worker restarted after a
     crash is set up again before it takes a task). The thread is kept when the plugin is
@@ -48,6 +52,11 @@ class TaichiWorker(WorkerPlugin):
 
     async def setup(self, worker) -> None:
         from distributed.threadpoolexecutor import ThreadPoolExecutor
+
+        for name in PROFILER_CALLBACKS:
+            callback = worker.periodic_callbacks.pop(name, None)
+            if callback is not None:
+                callback.stop()
 
         executor = worker.executors.get(TAICHI_EXECUTOR)
         if executor is None:

@@ -35,6 +35,7 @@ description = "R/T against beta"
 "system.seed" = [1, 2]
 [plot]
 y = ["ratio", "temperature_translational"]
+reference = "ratio_theory"
 """
 
 
@@ -82,6 +83,7 @@ def local_sweep(tmp_path_factory):
 def test_local_cluster_rows_equal_direct_runs_bit_for_bit(local_sweep, tmp_path):
     path, out, result = local_sweep
     assert "local cluster of 2 worker processes" in result.stdout
+    assert "Dask dashboard: http://127.0.0.1:" in result.stdout
     sweep = load_sweep(path)
     csv, parquet = read_csv(out / "results.csv"), pd.read_parquet(out / "results.parquet")
     assert list(csv.columns[:2]) == list(GRID) and list(csv.columns) == list(parquet.columns)
@@ -181,7 +183,7 @@ def test_scheduler_and_workers_started_by_hand_give_the_same_rows_though_a_worke
     finally:
         _end(processes)
     assert sweep.returncode == 0, stderr
-    assert f"on the workers of {address} (2 now)" in stdout
+    assert f"on the workers of {address} (2 now)" in stdout and "dashboard" not in stdout   # --no-dashboard
     assert stdout.count(f"] {killed[0]}:") == 1                           # the killed point reported once,
     attempts = json.loads((out / "runs" / killed[0] / "point.json").read_text())["attempts"]
     assert [a["pid"] for a in attempts][:1] == [killed[1]] and attempts[-1]["pid"] != killed[1]
@@ -280,3 +282,11 @@ def test_point_ids_are_stable_and_readable():
     odd = point_id({"engine.kind": "a/b"})
     assert "/" not in odd and odd.startswith("kind=a_b-") and odd == point_id({"engine.kind": "a/b"})
     assert odd != point_id({"engine.kind": "a_b"}) == "kind=a_b"
+
+
+def test_the_shipped_sweeps_are_valid():
+    shipped = sorted((ROOT / "sweeps").glob("*.toml"))
+    assert shipped
+    for path in shipped:
+        sweep = load_sweep(path)
+        assert sweep.points and sweep.plot is not None

@@ -11,6 +11,7 @@
     "system.seed" = [1, 2, 3]
     [plot]                                 # optional: a summary field against the first axis
     y = "ratio"
+    reference = "ratio_theory"
 
 Keys are ``section.key`` as ``--set`` takes them, quoted or as dotted TOML tables. Every
 point's scene is built (every field checked by :mod:`granular.schema`) before anything runs;
@@ -52,6 +53,8 @@ class PlotSettings:
     x: str | None = param(None, doc="the grid key on the x axis (default: the first)")
     over: str | None = param(None, doc="the grid key averaged over, for error bars (default: system.seed "
                                        "when it is in the grid)")
+    reference: str | None = param(None, doc="a summary field drawn as a dashed line in every panel "
+                                            "(a theory value such as ratio_theory)")
     log_x: bool = param(False)
     log_y: bool = param(False)
 
@@ -181,10 +184,10 @@ def _plot(table: Any, axes: dict[str, tuple], where: str) -> PlotSettings | None
         raise SweepError(f"{where}: {err}") from None
     if not plot.y:
         raise SweepError(f"{where}: plot.y is empty: name at least one summary field")
-    for y in plot.y:
-        problem = plottable(y)
+    for name, y in [*(("y", y) for y in plot.y), ("reference", plot.reference)]:
+        problem = plottable(y) if y is not None else None
         if problem:
-            raise SweepError(f"{where}: plot.y = {y!r}: {problem}")
+            raise SweepError(f"{where}: plot.{name} = {y!r}: {problem}")
     keys = list(axes)
     for name in ("x", "over"):
         value = getattr(plot, name)

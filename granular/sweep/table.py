@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -86,7 +87,8 @@ def read_table(path: Path):
 
 def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
     """``plot.png``: each ``[plot] y`` against ``x``, a line per combination of the other grid
-    keys, the mean over ``over`` with its standard error as error bars. None if nothing to plot."""
+    keys, the mean over ``over`` with its standard error as error bars, and ``reference`` (its
+    mean) dashed beside each line. None if nothing to plot."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,16 +100,22 @@ def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
     if plot is None or not good:
         return None
     others = [k for k in sweep.axes if k not in (plot.x, plot.over)]
-    fig, axes = plt.subplots(1, len(plot.y), figsize=(5.5 * len(plot.y), 4.2), squeeze=False,
+    fig, axes = plt.subplots(1, len(plot.y), figsize=(max(7.0, 5.5 * len(plot.y)), 4.6), squeeze=False,
                              constrained_layout=True)
-    for ax, y in zip(axes[0], plot.y):
+    def curves(field: str) -> dict[tuple, dict[float, list[float]]]:
+        """{line: {x: [values over `over`]}} of a summary field, a line per combination of the others."""
         lines: dict[tuple, dict[float, list[float]]] = {}
         for r in good:
-            value = r.get(y)
+            value = r.get(field)
             if value is None or (isinstance(value, float) and math.isnan(value)):
                 continue
             line = tuple(str(r[k]) for k in others)
             lines.setdefault(line, {}).setdefault(float(r[plot.x]), []).append(float(value))
+        return lines
+
+    reference = curves(plot.reference) if plot.reference else {}
+    for ax, y in zip(axes[0], plot.y):
+        lines = curves(y)
         if not lines:
             ax.text(0.5, 0.5, f"no values of {y}", ha="center", va="center", transform=ax.transAxes)
         for line, by_x in sorted(lines.items()):
@@ -115,20 +123,25 @@ def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
             mean = np.array([np.mean(by_x[x]) for x in xs])
             sem = np.array([np.std(by_x[x], ddof=1) / math.sqrt(len(by_x[x])) if len(by_x[x]) > 1 else 0.0
                             for x in xs])
-            label = ", ".join(f"{k.split('.', 1)[1]} = {v}" for k, v in zip(others, line)) or None
-            ax.errorbar(xs, mean, yerr=sem if plot.over else None, marker="o", capsize=3, label=label)
+            label = ", ".join(f"{k.split('.', 1)[1]} = {v}" for k, v in zip(others, line)) or y
+            drawn = ax.errorbar(xs, mean, yerr=sem if plot.over else None, marker="o", capsize=3, label=label)
+            if line in reference:
+                rx = sorted(reference[line])
+                ax.plot(rx, [np.mean(reference[line][x]) for x in rx], ls="--", color=drawn[0].get_color(),
+                        alpha=0.7, label=f"{plot.reference}" + (f" ({label})" if others else ""))
         ax.set_xlabel(plot.x)
         ax.set_ylabel(y)
         if plot.log_x:
             ax.set_xscale("log")
         if plot.log_y:
             ax.set_yscale("log")
-        if others:
+        if others or plot.reference:
             ax.legend(fontsize=8)
         if plot.over:
             counts = sorted({len(v) for by_x in lines.values() for v in by_x.values()})
             ax.set_title(f"mean ± standard error over {plot.over} ({'/'.join(map(str, counts))} runs)", fontsize=9)
-    fig.suptitle(f"granular sweep {sweep.name}: {sweep.description or sweep.scene_name}", fontsize=10)
+    title = f"granular sweep {sweep.name}: {sweep.description or sweep.scene_name}"
+    fig.suptitle(textwrap.fill(title, 60 * len(plot.y) + 30), fontsize=10)
     path = out / "plot.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
