@@ -83,6 +83,24 @@ class Cluster:
         return f"on a local cluster of {self.local_workers} worker processes"
 
 
+def start_taichi(arch: str, threads: int | None) -> None:
+    """Initialise Taichi in this thread on ``arch`` with a pool of ``threads`` (None: as the
+    environment says); a process whose Taichi already runs with another pool is refused."""
+    from . import run
+
+    if threads is not None:
+        if run._taichi_arch is None:
+            os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
+        else:
+            import taichi as ti
+
+            have = ti.lang.impl.current_cfg().cpu_max_num_threads
+            if arch == "cpu" and have != threads:
+                raise ClusterError(f"Taichi already runs here with {have} threads; restart the workers to "
+                                   f"give it {threads}")
+    run.init_taichi(arch)
+
+
 # --------------------------------------------------------------------------- the runner
 
 
@@ -100,8 +118,8 @@ class Outcome:
         if self.exception is None:
             return None
         if type(self.exception).__name__ == "KilledWorker":
-            return ("the worker running it died on every try (the scheduler's allowed-failures); "
-                    "out of memory?")
+            return ("the workers running it died more often than the scheduler allows "
+                    "(distributed.scheduler.allowed-failures); out of memory?")
         text = str(self.exception).strip().splitlines()
         return f"{type(self.exception).__name__}: {text[0] if text else ''}".rstrip(": ")
 
@@ -143,8 +161,6 @@ class Runner:
         self.close()
 
     def _start(self) -> None:
-        from .taichi_worker import TaichiWorker, start_taichi
-
         c = self.cluster
         if c.in_process:
             try:
@@ -155,6 +171,8 @@ class Runner:
                 self.warm_up()
             return
         from distributed import Client, LocalCluster
+
+        from .taichi_worker import TaichiWorker
 
         try:
             if c.local:
@@ -168,7 +186,7 @@ class Runner:
                 if not Path(c.scheduler_file).is_file():
                     raise ClusterError(f"--scheduler-file {c.scheduler_file}: no such file")
                 self._client = Client(scheduler_file=c.scheduler_file, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError) as err:
+        except (OSError, TimeoutError, ValueError) as err:
             raise ClusterError(f"cannot reach the Dask scheduler {c.scheduler or c.scheduler_file}: {err}") from None
         try:
             self._client.register_plugin(TaichiWorker(self.arch, c.taichi_threads, self.warm_up), name=PLUGIN_NAME)

@@ -9,33 +9,16 @@ cluster do not import ``distributed``.
 from __future__ import annotations
 
 import asyncio
-import os
 from typing import Callable
 
 from distributed.diagnostics.plugin import WorkerPlugin
+
+from .runner import start_taichi
 
 TAICHI_EXECUTOR = "taichi"
 # Dask's statistical profiler walks the running thread's stack every 10 ms; with one Taichi
 # thread it made short validation runs (N = 1000) 3 to 10 times slower here, so it is stopped.
 PROFILER_CALLBACKS = ("profile", "profile-cycle")
-
-
-def start_taichi(arch: str, threads: int | None) -> None:
-    """Initialise Taichi in this thread on ``arch`` with a pool of ``threads`` (None: as the
-    environment says); a process whose Taichi already runs with another pool is refused."""
-    from . import run
-
-    if threads is not None:
-        if run._taichi_arch is None:
-            os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
-        else:
-            import taichi as ti
-
-            have = ti.lang.impl.current_cfg().cpu_max_num_threads
-            if arch == "cpu" and have != threads:
-                raise RuntimeError(f"Taichi already runs here with {have} threads; restart the workers to "
-                                   f"give it {threads}")
-    run.init_taichi(arch)
 
 
 class TaichiWorker(WorkerPlugin):

@@ -117,8 +117,8 @@ def _previous(sweep: Sweep, out: Path) -> tuple[dict[str, dict], str | None]:
             return {}, f"--resume: {folder} has a summary but no point.json; it is not a point of a sweep"
         now = _plain(point.scene.resolved())
         if before != now:
-            return {}, (f"--resume: {folder} was run with another {_first_difference(before, now)}; the sweep "
-                        f"file or its scene has changed (choose another --out)")
+            return {}, (f"--resume: {folder} was run with another scene ({_first_difference(before, now)} "
+                        f"differs): the sweep file or its scene has changed (choose another --out)")
         done[point.id] = summary
     return done, None
 
@@ -157,7 +157,8 @@ def run_sweep(sweep: Sweep, out: Path, cluster: Cluster | None = None, resume: b
     interrupted = False
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(sweep.path, out / "sweep.toml")
+        if not (out / "sweep.toml").exists() or not (out / "sweep.toml").samefile(sweep.path):
+            shutil.copyfile(sweep.path, out / "sweep.toml")
         where = cluster.describe() + (f" ({runner.workers} now)" if not cluster.local else "")
         print(f"granular sweep {sweep.name}: {len(sweep.points)} points"
               + (f" ({len(summaries)} done before)" if summaries else "")
