@@ -107,7 +107,9 @@ def test_local_cluster_rows_equal_direct_runs_bit_for_bit(local_sweep, tmp_path)
         mine, theirs = log_series(run / "log.h5"), log_series(direct / "log.h5")
         assert mine.keys() == theirs.keys()
         assert all(np.array_equal(mine[k], theirs[k], equal_nan=True) for k in mine)
-        pids.add(json.loads((run / "point.json").read_text())["attempts"][-1]["pid"])
+        attempt = json.loads((run / "point.json").read_text())["attempts"][-1]
+        pids.add(attempt["pid"])
+        assert attempt["taichi_threads"] == max(1, (os.cpu_count() or 1) // 2)   # the cores shared out
     assert os.getpid() not in pids and len(pids) <= 2
     assert (out / "plot.png").stat().st_size > 10_000
 
@@ -190,7 +192,9 @@ def test_scheduler_and_workers_started_by_hand_give_the_same_rows_though_a_worke
     if killed[2]:                                                         # went on from its checkpoint
         assert attempts[-1]["from"].startswith("the checkpoint at t = ")
     print(f"killed {killed[0]}: attempts from {[a['from'] for a in attempts]}")
-    ran = {a["pid"] for f in out.glob("runs/*/point.json") for a in json.loads(f.read_text())["attempts"]}
+    every = [a for f in out.glob("runs/*/point.json") for a in json.loads(f.read_text())["attempts"]]
+    assert {a["taichi_threads"] for a in every} == {1}                    # --threads-per-worker 1
+    ran = {a["pid"] for a in every}
     assert ran <= ours | {killed[1]}                                      # all on the workers started here
     remote, local = read_csv(out / "results.csv"), read_csv(local_out / "results.csv")
     assert list(remote.columns) == list(local.columns) and remote["run"].is_unique

@@ -74,7 +74,10 @@ def run_point(scene_toml: str, scene_name: str, overrides: tuple[str, ...], run_
     if not resume and folder.exists():
         clear_outputs(folder)       # not this point's run (or none): start afresh
     folder.mkdir(parents=True, exist_ok=True)
+    import taichi as ti
+
     attempts.append({"host": socket.gethostname(), "pid": os.getpid(), "started": time.time(),
+                     "taichi_threads": ti.lang.impl.current_cfg().cpu_max_num_threads,
                      "from": latest_checkpoint_note(folder) if resume else "the start"})
     point = {"scene": scene_name, "overrides": list(overrides), "resolved": resolved, "attempts": attempts}
     write_text_safely(folder / "point.json", json.dumps(point, indent=1) + "\n")

@@ -96,8 +96,8 @@ def run_validation(out: Path, quick: bool = False, cluster: Cluster | None = Non
     workers = max(runner.workers, 1)
     minutes = sum(s.minutes_full for s in chosen) * (2.0 / workers) * (0.15 if quick else 1.0)
     print(f"granular validate ({'quick' if quick else 'full'}): {len(todo)} runs in "
-          f"{len(chosen)} sections {cluster.describe()} ({workers} worker(s)); about {minutes:.0f} min on a "
-          f"2-core machine. Report: {out / 'validation.md'}", flush=True)
+          f"{len(chosen)} sections {cluster.describe()}" + ("" if cluster.local else f" ({workers} now)")
+          + f"; about {minutes:.1f} min on a 2-core machine. Report: {out / 'validation.md'}", flush=True)
     if runner.dashboard:
         print(f"  Dask dashboard: {runner.dashboard}", flush=True)
     started = time.time()
