@@ -178,7 +178,7 @@ class Runner:
             if c.local:
                 self._local_cluster = LocalCluster(n_workers=c.local_workers, threads_per_worker=1, processes=True,
                                                    host="127.0.0.1", dashboard_address="127.0.0.1:8787",
-                                                   silence_logs=logging.ERROR)
+                                                   silence_logs=logging.CRITICAL)
                 self._client = Client(self._local_cluster)
             elif c.scheduler is not None:
                 self._client = Client(c.scheduler, timeout=CONNECT_TIMEOUT)
