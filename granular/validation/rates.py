@@ -16,7 +16,9 @@ from .jobs import Job
 
 RATE_GRID_E = (0.3, 0.6, 0.9)
 RATE_GRID_BETA = (-0.8, 0.0, 0.8)
-RATE_PHI = 0.05
+# dilute enough for the Enskog theory: at phi = 0.05 dT/ds is measured 1.1 +- 0.35 % below it
+# (tests/test_physics.py, initial rates), at 0.01 within the error
+RATE_PHI = 0.01
 RATE_SPAN = 0.3          # collisions per particle fitted from T = R = 1
 RATE_EVERY = 0.02
 
