@@ -1,6 +1,8 @@
 """The simulation loop: readings taken on the way equal synchronised stops at the same times,
 and observers that need positions see the spheres synchronised."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -25,9 +27,13 @@ class Reader(Observer):
 @pytest.mark.parametrize("kind", ["edmd", "stepped"])
 def test_readings_equal_synchronised_stops(kind):
     """The same run observed at the log's times by a reader (no stop of the dynamics for it) and
-    by an observer that makes the engine stop and synchronise there: the same points, the same
-    collisions, and T, R and the energy account equal to round-off (a synchronisation rebases
-    the delayed positions, so later collision times may differ in the last bits)."""
+    by an observer that makes the engine stop and synchronise there: at every log-spaced time
+    the same collisions and T, R, the energy account and momentum equal to round-off (a
+    synchronisation rebases the delayed positions, so later collision times may differ in the
+    last bits). The log's firings in collisions are stops: edmd stops at the very collision,
+    stepped at the end of the step in which it happens, and the steps of the two runs end at
+    different times (the observer that stops cuts them), so there each run only has to reach
+    the count, once per interval."""
     rows = {}
     for needs_state in (False, True):
         scene = make_scene(n=500, phi=0.2, e=0.85, beta=0.3, overrides=[f"engine.kind={kind}"],
@@ -37,14 +43,21 @@ def test_readings_equal_synchronised_stops(kind):
         sim.observers.append(reader)
         sim.run()
         rows[needs_state] = reader.rows
+    every = scene.log.every_collisions_per_particle
+    log_times = [log_trigger(scene).parts[0]._time(k) for k in range(-1, 1000)]
     free, stopped = rows[False], rows[True]
-    assert len(free) == len(stopped) > 20
-    for a, b in zip(free, stopped):
-        assert a["time"] == pytest.approx(b["time"], rel=1e-12)
+    by_time = {r["time"]: r for r in stopped}
+    common = [(a, by_time[a["time"]]) for a in free if a["time"] in by_time]
+    assert len(common) > 20
+    for a, b in common:
         assert a["collisions"] == b["collisions"]
         for key in ("temperature_translational", "temperature_rotational", "energy_lost"):
-            assert a[key] == pytest.approx(b[key], rel=1e-9), key
-        np.testing.assert_allclose(a["total_momentum"], b["total_momentum"], atol=1e-12)
+            assert a[key] == pytest.approx(b[key], rel=1e-12), key
+        np.testing.assert_allclose(a["total_momentum"], b["total_momentum"], rtol=0, atol=1e-13)
+    for run in (free, stopped):  # the firings in collisions: one per interval, at or past its count
+        fired = [r["collisions_per_particle"] for r in run
+                 if not any(abs(r["time"] - t) <= 1e-12 * t for t in log_times)]
+        assert [math.floor(c / every + 1e-9) for c in fired] == [1, 2, 3, 4], fired
 
 
 def test_state_observers_see_synchronised_spheres():

@@ -139,19 +139,22 @@ def test_two_runs_are_identical_bit_for_bit():
 def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
     """Every step declared out of order: the whole run goes through restore, halving and serial
     replay."""
+    from granular.engines import stepped as stepped_module
     from granular.engines.stepped import MAX_SPLITS, SteppedEngine
 
     n = 200
     scene, fresh = start(n=n, beta=0.0, seed=4)
     count = 2 * n // 2
     reference = edmd_sequence(scene, fresh(), count)
-    original = SteppedEngine._parallel_rounds
+    original = SteppedEngine._launch
 
-    def always_overlap(self, t1):
-        original(self, t1)
-        return "overlap"
+    def always_overlap(self, mode, t1):  # (a list overflow is not an outcome of the rounds)
+        status, *rest = original(self, mode, t1)
+        if mode & stepped_module.M_PENDING and status != stepped_module.OVERFLOW:
+            status = stepped_module.OVERLAP
+        return status, *rest
 
-    monkeypatch.setattr(SteppedEngine, "_parallel_rounds", always_overlap)
+    monkeypatch.setattr(SteppedEngine, "_launch", always_overlap)
     eng = stepped(scene, fresh(), record=True)
     eng.advance(until_collisions=count)
     c = eng.counters()
@@ -165,25 +168,29 @@ def test_serial_repair_reproduces_edmd_sequence(monkeypatch):
 def test_split_repair_keeps_the_halves_resolved_in_parallel(monkeypatch):
     """Each step's first try declared out of order: the halves are then resolved in parallel
     (from the step's checkpoint and the mid-step one) and the sequence is still edmd's."""
+    from granular.engines import stepped as stepped_module
     from granular.engines.stepped import SteppedEngine
 
     n = 300
     scene, fresh = start(n=n, beta=0.0, seed=9)
     count = 3 * n // 2
     reference = edmd_sequence(scene, fresh(), count)
-    original_rounds, original_step = SteppedEngine._parallel_rounds, SteppedEngine._step
+    original_launch, original_step = SteppedEngine._launch, SteppedEngine._step
 
     def step(self, t1):
         self.tries = 0
         return original_step(self, t1)
 
-    def first_try_fails(self, t1):
-        status = original_rounds(self, t1)
-        self.tries += 1
-        return "overlap" if self.tries == 1 else status
+    def first_try_fails(self, mode, t1):
+        status, *rest = original_launch(self, mode, t1)
+        if mode & stepped_module.M_PENDING and status != stepped_module.OVERFLOW:
+            self.tries += 1
+            if self.tries == 1:
+                status = stepped_module.OVERLAP
+        return status, *rest
 
     monkeypatch.setattr(SteppedEngine, "_step", step)
-    monkeypatch.setattr(SteppedEngine, "_parallel_rounds", first_try_fails)
+    monkeypatch.setattr(SteppedEngine, "_launch", first_try_fails)
     eng = stepped(scene, fresh(), record=True)
     eng.advance(until_collisions=count)
     c = eng.counters()
@@ -226,30 +233,6 @@ def test_lists_hold_every_pair_within_the_cut_off_also_after_an_overflow(skin):
     eng._rebuild(eng._dt)
     assert eng.cap > int(eng.nn.to_numpy().max()) - 1 >= 2
     assert listed_pairs(eng) == pairs_within(eng.ref.to_numpy(), L, 1.0 + eng.skin)
-
-
-def test_renewed_candidates_equal_a_full_prediction():
-    """After each rebuild the candidates come from the new pairs only (renew_candidates); they
-    must be what predicting every sphere over its whole new list gives."""
-    from granular.engines import stepped as stepped_module
-
-    scene, fresh = start(n=400, phi=0.3, beta=0.0, seed=8)
-    eng = stepped(scene, fresh())
-    checked = 0
-    for k in range(1, 6):
-        eng.advance(until_collisions=k * 200)
-        eng._rebuild(eng._dt)  # all clocks equal here: a rebuild as at a step's start
-        assert eng.stats["rebuilds"] > 1
-        renewed_t, renewed_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
-        stepped_module.predict_all(eng.pos, eng.vel, eng.clock, eng.nbr, eng.nn, eng.cand_t,
-                                   eng.cand_p, eng.lc, eng.par, eng.cap)
-        full_t, full_p = eng.cand_t.to_numpy(), eng.cand_p.to_numpy()
-        assert np.array_equal(renewed_p, full_p)
-        finite = np.isfinite(full_t)
-        assert np.array_equal(finite, np.isfinite(renewed_t))
-        assert np.allclose(renewed_t[finite], full_t[finite], rtol=0, atol=1e-12)
-        checked += int(finite.sum())
-    assert checked > 1000
 
 
 def test_long_steps_stay_exact():

@@ -248,22 +248,26 @@ class Engine(abc.ABC):
 
     def observables(self) -> dict:
         """Physical observables of the synchronised state (names as in the log)."""
-        s = self.kinetic_sums()
+        return self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
+
+    def observables_of(self, s: np.ndarray, time: float, collisions: int, energy_lost: float) -> dict:
+        """The observables from kinetic sums ``s`` (as :meth:`kinetic_sums`, internal units)
+        taken at physical ``time`` after ``collisions`` collisions and ``energy_lost``."""
         st = self.state
         scale = st.velocity_scale
         n = st.n
         e_tr = 0.5 * s[0] / scale ** 2
         e_rot = 0.5 * st.inertia_factor / 4.0 * s[1] / scale ** 2
         return {
-            "time": self.time,
-            "collisions": self.collisions,
-            "collisions_per_particle": self.collisions_per_particle,
+            "time": time,
+            "collisions": collisions,
+            "collisions_per_particle": 2.0 * collisions / n,
             "kinetic_energy_translational": e_tr,
             "kinetic_energy_rotational": e_rot,
             "temperature_translational": 2.0 * e_tr / (3 * n),
             "temperature_rotational": 2.0 * e_rot / (3 * n),
             "total_momentum": s[2:5] / scale,
-            "energy_lost": self.energy_lost,
+            "energy_lost": energy_lost,
             "non_finite": int(s[5]),
         }
 
