@@ -36,8 +36,9 @@ def test_every_launch_layout_gives_the_same_run_bit_for_bit():
     kernel calls instead of bound launches: one run, to the last bit (the pending lists fill in
     thread order, but no result depends on that order, and every sum is of integers or taken
     in a fixed order). The exact rule with a step of 0.5 mean free times needs several rounds
-    per step, so 1 and 2 rounds per launch relaunch within steps."""
-    scene, fresh = start(extra="tc = 1e-4")
+    per step, so 1 and 2 rounds per launch relaunch within steps; N = 4000 gives the rounds
+    hundreds of pairs, enough for both threads."""
+    scene, fresh = start(n=4000, extra="tc = 1e-4")
     runs = {}
     for name, options in (("serial", dict(parallel=False)),
                           ("K=1", dict(parallel=True, rounds_per_launch=1)),
@@ -45,12 +46,12 @@ def test_every_launch_layout_gives_the_same_run_bit_for_bit():
                           ("K=8", dict(parallel=True, rounds_per_launch=8)),
                           ("plain", dict(parallel=False, bind=False))):
         eng = make_engine("stepped", fresh(), scene, record=True, **options)
-        eng.advance(until_collisions=1200)
+        eng.advance(until_collisions=4000)
         runs[name] = outcome(eng)
         if name == "K=1":
             assert eng.counters()["launches_per_step"] > 2.0  # rounds spread over launches
     reference = runs.pop("serial")
-    assert reference["collisions"] >= 1200 and reference["steps"] > 10
+    assert reference["collisions"] >= 4000 and reference["steps"] > 3
     for name, run in runs.items():
         for key, value in reference.items():
             assert np.array_equal(run[key], value), (name, key)

@@ -23,6 +23,7 @@ from ..state import State
 
 
 PLAIN = (bool, int, float, str, type(None))
+BYTES = {ti.f64: 8, ti.f32: 4, ti.i64: 8, ti.i32: 4}
 TI_DTYPES = {np.dtype(np.float64): ti.f64, np.dtype(np.float32): ti.f32,
              np.dtype(np.int32): ti.i32, np.dtype(np.int64): ti.i64}
 
@@ -225,6 +226,18 @@ class Engine(abc.ABC):
         restore_parts(self.state, theirs, {k[len("state."):]: w for k, w in widths.items()
                                            if k.startswith("state.")}, s_values)
         restore_parts(self, mine, widths, values)
+
+    def memory_bytes(self) -> int:
+        """Bytes of every Taichi array the engine and its state hold (each array once)."""
+        seen, total = set(), 0
+        for owner in (self, self.state):
+            for x in vars(owner).values():
+                for a in (x.values() if isinstance(x, dict) else (x,)):
+                    if isinstance(a, Ndarray) and id(a) not in seen:
+                        seen.add(id(a))
+                        width = getattr(a, "n", 1) * getattr(a, "m", 1)
+                        total += int(np.prod(a.shape)) * width * BYTES[a.dtype]
+        return total
 
     # -- shared --------------------------------------------------------------------
     @property

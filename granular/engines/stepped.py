@@ -519,10 +519,10 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
     ncell = lc[L_NCELL]
     verlet.bin_spheres(lc[L_REBUILD], pos, ref, dstart, cell, count, L, ncell, real)
     verlet.sort_by_cell(lc[L_REBUILD], pos, cell, count, start, sorted_ids, sorted_pos, ncell, ichunk)
-    sort_spheres(lc[L_REBUILD] * lc[L_SORT], sorted_ids, pos, vel, spin, quat, clock, last, ident, cell,
-                 ref, sp_vec, sp_quat, sp_f64, sp_i32, flags, rough, orientation)
-    verlet.build_lists(lc[L_REBUILD], sorted_pos, cell, start, sorted_ids, nbr, nn, L, par[P_CUT2],
-                       ncell, cap, lc, L_OVERFLOW, gap)
+    sort_spheres(lc[L_REBUILD] * lc[L_SORT], sorted_ids, pos, vel, spin, quat, clock, last, ident, ref,
+                 sp_vec, sp_quat, sp_f64, sp_i32, flags, rough, orientation)
+    verlet.build_lists(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell, cap, lc,
+                       L_OVERFLOW, gap)
     if lc[L_REBUILD]:
         if lc[L_OVERFLOW] > 0:
             lc[L_STATUS] = OVERFLOW
@@ -698,7 +698,7 @@ def copy_kernel(src_pos: vec3a, src_vel: vec3a, src_spin: vec3a, src_quat: vec4a
 
 @ti.func
 def sort_spheres(go, perm: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, last: f64a,
-                 ident: i32a, cell: i32a, ref: vec3a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a,
+                 ident: i32a, ref: vec3a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a,
                  sp_i32: i32a, flags, rough: ti.template(), orientation: ti.template()):
     """Renumber the working slots in cell order (``perm``, just made by sort_by_cell), so that
     spheres near in space are near in memory: each per-sphere array permuted through a spare
@@ -738,9 +738,6 @@ def sort_spheres(go, perm: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4
     for q in range(go * n):
         ident[q] = sp_i32[q]
     for q in range(go * n):
-        sp_i32[q] = cell[perm[q]]
-    for q in range(go * n):
-        cell[q] = sp_i32[q]
         perm[q] = q
 
 
