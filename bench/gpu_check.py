@@ -3,7 +3,8 @@
 For each N (default 1e5, 1e6, 1e7) and precision (f64, f32) it runs ``stepped`` (exact rule,
 default step) on a rough inelastic gas (e = 0.9, beta = 0, phi = 0.1, one seed) and reports
 collisions per second, the host's wall time per step (launches and read-backs included),
-launches and rounds per step and rounds per launch, the engine's bytes per sphere, and T and R
+launches and rounds per step and rounds per launch (both kernels of a step counted), the
+engine's bytes per sphere (state included), and T and R
 at a fixed physical time against the CPU run of the same start (f64: the same collisions, so
 equal to round-off; f32: to its rounding). ``edmd`` is timed on the device too (serial there).
 The lattice start is not melted (melting runs edmd, serial: hopeless on a GPU at N = 1e7), and
@@ -37,6 +38,7 @@ temperature_translational = 1.0
 temperature_rotational = 1.0
 melt_collisions_per_particle = 0
 [engine]
+kind = "stepped"
 precision = "{precision}"
 [run]
 until_collisions_per_particle = 1
@@ -129,8 +131,8 @@ def main() -> None:
                           for r in json.loads((args.out / f"rows_{arch}.json").read_text())}
     lines = [f"# GPU check ({platform.node()}, device arch {args.gpu_arch})", "",
              "| N | precision | stepped M coll/s | edmd M coll/s | stepped / edmd | host ms / step | "
-             "launches / step | rounds / launch | bytes / sphere (edmd) | T, R at t_check vs CPU | agree |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "launches / step | rounds / step | rounds / launch | bytes / sphere (edmd) | T, R at t_check vs CPU | "
+             "agree |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (n, precision), d in results["device"].items():
         c = results.get("cpu", {}).get((n, precision))
         if c is None:
@@ -143,7 +145,7 @@ def main() -> None:
         e_rate = edmd.get("edmd_rate", float("nan"))
         lines.append(f"| {n} | {precision} | {d['stepped_rate'] / 1e6:.3f} | {e_rate / 1e6:.3f} | "
                      f"{d['stepped_rate'] / e_rate:.2f} | {d['host_ms_per_step']:.2f} | "
-                     f"{d['launches_per_step']:.2f} | {d['rounds_per_launch']:.2f} | "
+                     f"{d['launches_per_step']:.2f} | {d['rounds_per_step']:.2f} | {d['rounds_per_launch']:.2f} | "
                      f"{d['bytes_per_sphere']:.0f} ({edmd.get('edmd_bytes_per_sphere', float('nan')):.0f}) | "
                      f"{cmp} | {ok} |")
     (args.out / "gpu_check.md").write_text("\n".join(lines) + "\n")
