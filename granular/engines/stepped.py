@@ -92,7 +92,7 @@ MIN_SKIN = 0.1
 # f64, and in f32 (positions rounded to 32 bits) F32_TOL_PER_LENGTH times the box edge + 1
 OVERLAP_TOL = 1e-9
 F32_TOL_PER_LENGTH = 4e-6
-PARALLEL_MIN_N = 20_000  # below, a step is one serial task (see docs/performance.md)
+PARALLEL_MIN_N = 20_000  # below, each kernel of a step is one serial task (docs/performance.md)
 ROUNDS_PER_LAUNCH = 2  # rounds unrolled in one launch of the parallel step
 MAX_OBSERVATIONS = 256  # observation times per advance (the simulation hands at most this many)
 CELLS_PER_SPHERE = 2  # the cell list has at most this many cells per sphere (larger cells if dilute)
@@ -111,8 +111,9 @@ S_ROUNDS, S_RESOLVED, S_VIOL, S_LATE, S_REBUILDS, S_SORTS = range(6)
 (P_L, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE, P_TOL, P_INERTIA, P_SKIN, P_CUT2,
  P_FIXED_SKIN, P_MAX_SKIN, P_LIST_STEPS, P_T0, P_T1, P_QE, P_QP, P_BOUND, P_TOP) = range(21)
 PAR_SIZE = 21
-# the observation bins: per bin, i64 sums in units of P_QE (energies) and P_QP (momentum)
-B_VV, B_WW, B_PX, B_PY, B_PZ, B_LOSS, B_COUNT, B_BAD = range(8)
+# the observation bins: per bin, the changes of the energies, momentum, energy lost, count of
+# collisions and of non-finite spheres, i64 in units of P_QE (energies) and P_QP (momentum)
+B_E_TR, B_E_ROT, B_PX, B_PY, B_PZ, B_LOSS, B_COUNT, B_BAD = range(8)
 NB = 8
 # what a launch does (bits of ``mode``)
 M_BOUND, M_FORCE, M_CHECKPOINT, M_PENDING, M_AFTER, M_FINISH = (1 << k for k in range(6))
@@ -277,11 +278,11 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
         x2 = ti.cast(spin[j], ti.f64)
     b = NB * bin_of(t, obs_t, lc[L_NOBS])
     qe, qp = par[P_QE], par[P_QP]
-    ti.atomic_add(bins[b + B_VV], fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe))
+    ti.atomic_add(bins[b + B_E_TR], fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe))
     if ti.static(rough):
         inertia = par[P_INERTIA]
         d_ww = x1.dot(x1) + x2.dot(x2) - w1.dot(w1) - w2.dot(w2)
-        ti.atomic_add(bins[b + B_WW], fixed(0.5 * inertia * d_ww, qe))
+        ti.atomic_add(bins[b + B_E_ROT], fixed(0.5 * inertia * d_ww, qe))
     dp = (u1 + u2) - (v1 + v2)
     ti.atomic_add(bins[b + B_PX], fixed(dp[0], qp))
     ti.atomic_add(bins[b + B_PY], fixed(dp[1], qp))
@@ -870,9 +871,10 @@ def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock
 
 @ti.kernel
 def min_gap(pos: vec3a, nbr: i32a, nn: i32a, par: f64a, cap: ti.i32, gap: f64a):
-    """gap[0] takes the smallest squared distance over listed pairs (all clocks equal): each
-    pair once, from its lower index."""
+    """gap[0] becomes the smallest squared distance over listed pairs (all clocks equal): each
+    pair once, from its lower index; gap[1] keeps the smallest ever seen."""
     L = par[P_L]
+    gap[0] = INF
     for i in pos:
         d2 = INF
         for m in range(nn[i]):
@@ -882,6 +884,7 @@ def min_gap(pos: vec3a, nbr: i32a, nn: i32a, par: f64a, cap: ti.i32, gap: f64a):
                 d2 = ti.min(d2, dr.dot(dr))
         if d2 < INF:
             ti.atomic_min(gap[0], d2)
+    gap[1] = ti.min(gap[1], gap[0])
 
 
 # --------------------------------------------------------------------------- the engine
@@ -992,7 +995,9 @@ class SteppedEngine(Engine):
         self.dstats = arr(ti.i64, 8)
         self.bins = arr(ti.i64, (MAX_OBSERVATIONS + 1) * NB)
         self.obs_t = arr(ti.f64, MAX_OBSERVATIONS, INF)
-        self.gap = arr(ti.f64, 1, INF)  # the smallest squared distance of a listed pair seen
+        # the smallest squared distance of a listed pair at the last check (a list build or a
+        # synchronisation), and at any check
+        self.gap = arr(ti.f64, 2, INF)
         self.chunk = arr(ti.f64, 6 * reduce.MAX_CHUNKS + 2)
         self.ichunk = arr(ti.i32, reduce.MAX_CHUNKS + 2)
         self.par = arr(ti.f64, PAR_SIZE)
@@ -1269,7 +1274,7 @@ class SteppedEngine(Engine):
             if t > self.time * (1 + 1e-15):
                 break
             c = cum[k]
-            s = np.array([sums[0] + 2.0 * qe * c[B_VV], sums[1] + 2.0 * qe * c[B_WW] / inertia,
+            s = np.array([sums[0] + 2.0 * qe * c[B_E_TR], sums[1] + 2.0 * qe * c[B_E_ROT] / inertia,
                           *(sums[2:5] + qp * c[B_PX:B_PZ + 1]), sums[5] + c[B_BAD]])
             out.append(self.observables_of(s, t, collisions + int(c[B_COUNT]),
                                            self._energy_lost + qe * c[B_LOSS] / scale2))
@@ -1350,17 +1355,21 @@ class SteppedEngine(Engine):
     def ncell(self) -> int:
         return int(self.lc.to_numpy()[L_NCELL])
 
+    def _overlaps(self) -> tuple[float, float]:
+        """The largest overlap (diameters) at the last check (a list build or a
+        synchronisation: at a stop, of the state published) and at any check."""
+        return tuple(max(0.0, 1.0 - math.sqrt(g)) if math.isfinite(g) else 0.0 for g in self.gap.to_numpy())
+
     @property
     def largest_overlap(self) -> float:
-        """The largest overlap (diameters) seen at a list rebuild or a synchronisation."""
-        g = float(self.gap.to_numpy()[0])
-        return max(0.0, 1.0 - math.sqrt(g)) if math.isfinite(g) else 0.0
+        return self._overlaps()[0]
 
     def counters(self) -> dict:
         s = self.stats
         d = self.dstats.to_numpy()
         rounds, resolved = int(d[S_ROUNDS]), int(d[S_RESOLVED])
         violations, late = int(d[S_VIOL]), int(d[S_LATE])
+        overlaps = self._overlaps()
         return {"rule": self.resolution, "steps": s["steps"], "rounds": rounds,
                 "collisions": self.collisions,
                 "collisions_per_round": resolved / rounds if rounds else 0.0,
@@ -1368,7 +1377,7 @@ class SteppedEngine(Engine):
                 "overlaps_seen": violations, "late_collisions": late,
                 "repairs": s["repairs"], "split_repairs": s["split_repairs"], "deadlocks": s["deadlocks"],
                 "redone_steps": s["redone_steps"], "serial_collisions": s["serial_collisions"],
-                "spatial_sorts": int(d[S_SORTS]), "largest_overlap": self.largest_overlap,
+                "spatial_sorts": int(d[S_SORTS]), "largest_overlap": overlaps[0], "largest_overlap_seen": overlaps[1],
                 "skin": self.skin, "neighbour_capacity": self.cap,
                 "step_length": self._dt * self.state.velocity_scale,
                 # steps are cut short at stops and halved when fresh lists cannot hold them

@@ -114,14 +114,16 @@ def build_lists(go, sorted_pos: ti.template(), start: ti.template(), sorted_ids:
     four rows of three cells ahead, each neighbour cell's periodic image taken once, no
     rounding per pair. Against scanning all 27 cells for every sphere this halves the
     distances taken; the runs of slots without periodic images (all but the spheres in the
-    cells at the box's faces) make the build 1.5 times faster (N = 256 000, phi = 0.3). lc[overflow] becomes the
-    longest list if one overflowed ``cap`` (else 0; lists longer than cap are cut to it);
-    gap[0] takes the smallest squared distance of a listed pair."""
+    cells at the box's faces) make the build 1.5 times faster (N = 256 000, phi = 0.3).
+    lc[overflow] becomes the longest list if one overflowed ``cap`` (else 0; lists longer than
+    cap are cut to it); gap[0] becomes the smallest squared distance of a listed pair, and
+    gap[1] the smallest seen at any build."""
     n = sorted_pos.shape[0]
     for i in range(go * n):
         nn[i] = 0
     if go:
         lc[overflow] = 0
+        gap[0] = INF
     for q in range(go * n):
         i = sorted_ids[q]  # cell order: neighbouring spheres are read together
         ri = sorted_pos[q]
@@ -175,3 +177,5 @@ def build_lists(go, sorted_pos: ti.template(), start: ti.template(), sorted_ids:
         if nn[i] > cap:
             ti.atomic_max(lc[overflow], nn[i])
             nn[i] = cap
+    if go:
+        gap[1] = ti.min(gap[1], gap[0])

@@ -170,25 +170,26 @@ def plant_dropped_collision_stepped() -> None:
 
 
 def plant_verlet_pair_stepped() -> None:
-    """stepped.pair_slots with one more condition on a pair: its source is rewritten and
-    compiled from a file of its own (Taichi needs a function's source), in a module that sees
-    what the stepped module sees."""
-    stepped = _stepped()
-    source = inspect.getsource(stepped.pair_slots)
-    test = "if dr.dot(dr) < cut2:"
+    """verlet.pair_slots (the list build of stepped) with one more condition on a pair: its
+    source is rewritten and compiled from a file of its own (Taichi needs a function's source),
+    in a module that sees what the verlet module sees."""
+    import granular.engines.verlet as verlet
+
+    source = inspect.getsource(verlet.pair_slots)
+    test = "if r2 < cut2:"
     if source.count(test) != 1:
-        raise RuntimeError(f"cannot plant verlet_pair_stepped: stepped.pair_slots no longer has {test!r}")
-    source = source.replace(test, "j = sorted_ids[s]\n        if dr.dot(dr) < cut2 and not pair_dropped(i, j):")
+        raise RuntimeError(f"cannot plant verlet_pair_stepped: verlet.pair_slots no longer has {test!r}")
+    source = source.replace(test, "if r2 < cut2 and not pair_dropped(i, sorted_ids[s]):")
     folder = Path(tempfile.mkdtemp(prefix="granular_plant_"))
     path = folder / "planted_pair_slots.py"
-    path.write_text("import granular.engines.stepped as _stepped\n"
-                    "globals().update({k: v for k, v in vars(_stepped).items() if not k.startswith('__')})\n"
+    path.write_text("import granular.engines.verlet as _verlet\n"
+                    "globals().update({k: v for k, v in vars(_verlet).items() if not k.startswith('__')})\n"
                     "from plant import pair_dropped\n\n" + source)
     spec = importlib.util.spec_from_file_location("planted_pair_slots", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules["planted_pair_slots"] = module
     spec.loader.exec_module(module)
-    stepped.pair_slots = module.pair_slots
+    verlet.pair_slots = module.pair_slots
 
 
 def plant_rescale_stepped() -> None:
