@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import theory  # noqa: E402
+from .cumulants import CUMULANT_NAMES  # noqa: E402
 
 
 def theory_curves(scene, t: np.ndarray, T0: float, R0: float) -> tuple[np.ndarray, np.ndarray]:
@@ -36,11 +37,15 @@ def asymptote_amplitude(scene, t_end: float, T0: float, R0: float) -> float | No
 
 
 def energy_figure(scene, log: dict, path: Path) -> None:
-    """Write the two-panel figure of a run's log to ``path`` (PNG)."""
+    """Write the figure of a run's log to ``path`` (PNG): T and R, R/T, and the cumulants
+    (granular.cumulants) where the log has them ([log] cumulants)."""
     t, T, R = log["time"], log["temperature_translational"], log["temperature_rotational"]
     T0, R0 = float(T[0]), float(R[0])
     c = scene.collision
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    with_cumulants = all(name in log for name in CUMULANT_NAMES)
+    fig, axes = plt.subplots(1, 3 if with_cumulants else 2, figsize=(16.5 if with_cumulants else 11, 4.4),
+                             constrained_layout=True)
+    ax, bx = axes[0], axes[1]
     G = theory.coefficients(c.normal_restitution, c.tangential_restitution,
                             scene.system.inertia_factor, scene.system.packing_fraction).G
     tau = G * math.sqrt(T0) * t  # the paper's time unit
@@ -73,5 +78,17 @@ def energy_figure(scene, log: dict, path: Path) -> None:
     bx.set_xlabel(r"$\tau = G\,\sqrt{T(0)}\;t$")
     bx.set_ylabel("R / T")
     bx.legend(fontsize=8)
+    if with_cumulants:
+        cx = axes[2]
+        labels = {"cumulant_a20": "a20 (velocities)", "cumulant_a02": "a02 (spins)",
+                  "cumulant_a11": "a11 (velocity-spin)", "spin_velocity_alignment": "alignment - 1/3"}
+        for name, label in labels.items():
+            y = log[name] - (1.0 / 3.0 if name == "spin_velocity_alignment" else 0.0)
+            cx.semilogx(tau[positive], y[positive], "o-", ms=2, lw=0.7, label=label)
+        cx.axhline(0.0, color="k", lw=0.8)
+        cx.set_xlabel(r"$\tau = G\,\sqrt{T(0)}\;t$")
+        cx.set_ylabel("cumulant (0 for a Maxwellian)")
+        cx.set_title("beyond the Maxwellian (docs/beyond-maxwellian.md)", fontsize=9)
+        cx.legend(fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)

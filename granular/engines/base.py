@@ -18,6 +18,7 @@ import numpy as np
 import taichi as ti
 from taichi.lang._ndarray import Ndarray
 
+from .. import cumulants
 from ..collision import RuleFlags
 from ..state import State
 
@@ -117,34 +118,114 @@ class CollapseError(RuntimeError):
     """Inelastic collapse: collisions pile up in finite time (docs/model.md, the TC model)."""
 
 
-@ti.kernel
-def _kinetic_sums(velocity: ti.types.ndarray(ndim=1),
-                  spin: ti.types.ndarray(ndim=1)) -> ti.types.vector(6, ti.f64):
-    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count], summed in f64 from
-    vectors of either precision.
+# Moment sums are reduced in chunks of this many spheres: each chunk summed in order by one
+# thread, the chunks' sums then added in order, so every sum is the same bit for bit in every
+# run and with any number of threads.
+MOMENT_CHUNK = 4096
+# the layout of the 16 sums (see _moment_sums)
+M_V2, M_W2, M_P, M_BAD, M_SPIN, M_CENTRAL = 0, 1, 2, 5, 6, 9
+_moment_scratch: dict = {}  # scratch arrays by chunk count (and one index array)
 
-    Serial, so that the sums (and every output) are the same bit for bit from run to run.
-    """
-    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
-    ti.loop_config(serialize=True)
-    for i in range(velocity.shape[0]):
-        v, w = ti.cast(velocity[i], ti.f64), ti.cast(spin[i], ti.f64)
-        x = v.dot(v) + w.dot(w)
-        bad = 0.0
-        if ti.math.isnan(x) or ti.math.isinf(x):
-            bad = 1.0
-        out += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad], dt=ti.f64)
+
+@ti.func
+def _vector_at(a: ti.template(), i, at: ti.template()):
+    """The 3-vector of sphere i in ``a`` as f64: the element itself (``at`` < 0), or the slots
+    at, at + 1, at + 2 of a record."""
+    out = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+    if ti.static(at < 0):
+        out = ti.cast(a[i], ti.f64)
+    else:
+        x = a[i]
+        out = ti.Vector([x[at], x[at + 1], x[at + 2]], dt=ti.f64)
     return out
 
 
+@ti.func
+def _spin_index(spin_order: ti.template(), i, ordered: ti.template()):
+    j = i
+    if ti.static(ordered):
+        j = spin_order[i]
+    return j
+
+
+@ti.kernel
+def _moment_sums(velocity: ti.types.ndarray(ndim=1), spin: ti.types.ndarray(ndim=1),
+                 spin_order: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                 partial: ti.types.ndarray(dtype=ti.f64, ndim=2), v_at: ti.template(),
+                 w_at: ti.template(), ordered: ti.template(),
+                 central: ti.template()) -> ti.types.vector(16, ti.f64):
+    """Sums over the spheres, in f64 from vectors of either precision (or from records, with
+    ``v_at``, ``w_at`` the slots of the velocity and the spin):
+    [v^2, w^2, v_x, v_y, v_z, non-finite count, w_x, w_y, w_z] and, with ``central``, about the
+    means V = v - <v>, W = w - <w>: [V^2, V^4, W^2, W^4, V^2 W^2, (V.W)^2] (granular.cumulants),
+    then 0. With ``ordered``, sphere i's spin is ``spin[spin_order[i]]``. Chunked in a fixed
+    order (MOMENT_CHUNK): the same bit for bit in every run."""
+    n = velocity.shape[0]
+    chunks = partial.shape[0]
+    for c in range(chunks):
+        s = ti.Vector.zero(ti.f64, 9)
+        for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
+            v, w = _vector_at(velocity, i, v_at), _vector_at(spin, _spin_index(spin_order, i, ordered), w_at)
+            x = v.dot(v) + w.dot(w)
+            bad = 0.0
+            if ti.math.isnan(x) or ti.math.isinf(x):
+                bad = 1.0
+            s += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad, w[0], w[1], w[2]], dt=ti.f64)
+        for k in ti.static(range(9)):
+            partial[c, k] = s[k]
+    out = ti.Vector.zero(ti.f64, 16)
+    ti.loop_config(serialize=True)
+    for c in range(chunks):
+        for k in ti.static(range(9)):
+            out[k] += partial[c, k]
+    if ti.static(central):
+        mean_v = ti.Vector([out[2], out[3], out[4]]) / n
+        mean_w = ti.Vector([out[6], out[7], out[8]]) / n
+        for c in range(chunks):
+            s = ti.Vector.zero(ti.f64, 6)
+            for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
+                V = _vector_at(velocity, i, v_at) - mean_v
+                W = _vector_at(spin, _spin_index(spin_order, i, ordered), w_at) - mean_w
+                V2, W2, VW = V.dot(V), W.dot(W), V.dot(W)
+                s += ti.Vector([V2, V2 * V2, W2, W2 * W2, V2 * W2, VW * VW], dt=ti.f64)
+            for k in ti.static(range(6)):
+                partial[c, k] = s[k]
+        ti.loop_config(serialize=True)
+        for c in range(chunks):
+            for k in ti.static(range(6)):
+                out[M_CENTRAL + k] += partial[c, k]
+    return out
+
+
+def moment_sums(velocity, spin, central: bool, v_at: int = -1, w_at: int = -1,
+                spin_order=None) -> np.ndarray:
+    """:func:`_moment_sums` of two arrays of n vectors (or records, see there), as NumPy."""
+    n = velocity.shape[0]
+    chunks = max(1, -(-n // MOMENT_CHUNK))
+    scratch = _moment_scratch.get(chunks)
+    if scratch is None:
+        scratch = _moment_scratch[chunks] = ti.ndarray(ti.f64, shape=(chunks, 9))
+    if spin_order is None:
+        spin_order = _moment_scratch.get("no order")
+        if spin_order is None:
+            spin_order = _moment_scratch["no order"] = ti.ndarray(ti.i32, shape=1)
+        ordered = False
+    else:
+        ordered = True
+    return np.asarray(_moment_sums(velocity, spin, spin_order, scratch, v_at, w_at, ordered, central))
+
+
 class Engine(abc.ABC):
-    """One interface for ``edmd`` and ``stepped``. Subclasses set ``name``."""
+    """One interface for every engine. Subclasses set ``name``.
+
+    ``observe_cumulants`` adds the cumulants of :mod:`granular.cumulants` to
+    :meth:`observables` (scene key ``[log] cumulants``)."""
 
     name = "engine"
 
     def __init__(self, state: State, rule: RuleFlags, normal_restitution: float,
                  tangential_restitution: float, friction: float | None, tc: float | None,
-                 rescale_factor: float = 1e4):
+                 rescale_factor: float = 1e4, observe_cumulants: bool = True):
         self.state = state
         self.rule = rule
         self.normal_restitution = normal_restitution
@@ -152,6 +233,7 @@ class Engine(abc.ABC):
         self.friction = 0.0 if friction is None else friction
         self.tc = 0.0 if tc is None else tc
         self.rescale_factor = rescale_factor
+        self.observe_cumulants = observe_cumulants
         self.collisions = 0
         self._epoch = state.time_offset  # physical time at internal time 0
         self._now = 0.0  # internal time of the synchronised state
@@ -246,7 +328,19 @@ class Engine(abc.ABC):
 
     def kinetic_sums(self) -> np.ndarray:
         """[sum v^2, sum w^2, P_x, P_y, P_z, non-finite] in internal units."""
-        return np.asarray(_kinetic_sums(*self._velocity_and_spin()))
+        return self.moment_sums(central=False)[:6]
+
+    def moment_sums(self, central: bool) -> np.ndarray:
+        """The 16 sums of :func:`moment_sums` (internal units), the central ones if asked."""
+        velocity, spin, v_at, w_at, order = self._moment_arrays()
+        return moment_sums(velocity, spin, central, v_at, w_at, order)
+
+    def _moment_arrays(self):
+        """(velocity, spin, velocity slot, spin slot, spin order) for :func:`moment_sums`: the
+        arrays the engine advances (the state's by default), the slots -1 for arrays of vectors,
+        the spin order None where sphere i's spin is spin[i]."""
+        velocity, spin = self._velocity_and_spin()
+        return velocity, spin, -1, -1, None
 
     def _velocity_and_spin(self):
         """The arrays the engine advances (the state's; stepped in f32 has working copies)."""
@@ -260,17 +354,25 @@ class Engine(abc.ABC):
         return s[0] / (3 * n) / scale2, self.state.inertia_factor / 4.0 * s[1] / (3 * n) / scale2
 
     def observables(self) -> dict:
-        """Physical observables of the synchronised state (names as in the log)."""
-        return self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
+        """Physical observables of the synchronised state (names as in the log); with
+        ``observe_cumulants`` also the four cumulants of :mod:`granular.cumulants`."""
+        if not self.observe_cumulants:
+            return self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
+        s = self.moment_sums(central=True)
+        out = self.observables_of(s[:M_SPIN], self.time, self.collisions, self.energy_lost)
+        # dimensionless: the velocity scale drops out
+        out.update(cumulants.from_moments(self.state.n, *s[M_CENTRAL:M_CENTRAL + 6]))
+        return out
 
     def observables_of(self, s: np.ndarray, time: float, collisions: int, energy_lost: float) -> dict:
-        """The observables from kinetic sums ``s`` (as :meth:`kinetic_sums`, internal units)
-        taken at physical ``time`` after ``collisions`` collisions and ``energy_lost``."""
+        """The observables but the cumulants from kinetic sums ``s`` (as :meth:`kinetic_sums`,
+        internal units) taken at physical ``time`` after ``collisions`` collisions and
+        ``energy_lost``."""
         st = self.state
         scale = st.velocity_scale
         n = st.n
-        e_tr = 0.5 * s[0] / scale ** 2
-        e_rot = 0.5 * st.inertia_factor / 4.0 * s[1] / scale ** 2
+        e_tr = 0.5 * s[M_V2] / scale ** 2
+        e_rot = 0.5 * st.inertia_factor / 4.0 * s[M_W2] / scale ** 2
         return {
             "time": time,
             "collisions": collisions,
@@ -279,9 +381,9 @@ class Engine(abc.ABC):
             "kinetic_energy_rotational": e_rot,
             "temperature_translational": 2.0 * e_tr / (3 * n),
             "temperature_rotational": 2.0 * e_rot / (3 * n),
-            "total_momentum": s[2:5] / scale,
+            "total_momentum": s[M_P:M_P + 3] / scale,
             "energy_lost": energy_lost,
-            "non_finite": int(s[5]),
+            "non_finite": int(s[M_BAD]),
         }
 
     @property

@@ -335,22 +335,6 @@ def export(t: ti.f64, kin: vec8a, ev: vec8a, pos: vec3a, vel: vec3a, spin: vec3a
 
 
 @ti.kernel
-def record_sums(kin: vec8a, ev: vec8a) -> ti.types.vector(6, ti.f64):
-    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count] from the records, as
-    base._kinetic_sums from the state; serial, so the same bit for bit in every run."""
-    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
-    ti.loop_config(serialize=True)
-    for i in range(kin.shape[0]):
-        v, w = v_of(kin[i]), w_of(ev[i])
-        x = v.dot(v) + w.dot(w)
-        bad = 0.0
-        if ti.math.isnan(x) or ti.math.isinf(x):
-            bad = 1.0
-        out += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad], dt=ti.f64)
-    return out
-
-
-@ti.kernel
 def predict_all(kin: vec8a, ev: vec8a, head: i32a, tree_time: f64a, tree_id: i32a, box: f64a,
                 leaves: ti.i32):
     """Predict every sphere (in parallel; all clocks equal) and build the tree bottom-up."""
@@ -612,11 +596,11 @@ class EventDrivenEngine(Engine):
     def energy_lost(self) -> float:
         return self._energy_lost
 
-    def kinetic_sums(self) -> np.ndarray:
-        """As Engine.kinetic_sums, read from the records (no synchronisation needed)."""
+    def _moment_arrays(self):
+        """The velocities and spins read from the records (no synchronisation needed)."""
         if "kin" not in self.__dict__:  # while the engine is being made
-            return super().kinetic_sums()
-        return np.asarray(record_sums(self.kin, self.ev))
+            return super()._moment_arrays()
+        return self.kin, self.ev, 3, E_SPIN, None
 
     def synchronise(self) -> None:
         if not self._synced:

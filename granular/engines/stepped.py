@@ -1121,6 +1121,17 @@ class SteppedEngine(Engine):
         exchange(int(to_state), self.pos, self.vel, self.spin, self.clock, self.quat, self.ident,
                  st.position, st.velocity, st.spin, st.clock, quat, self.own_spin, self.orientation, self.real)
 
+    def _velocity_and_spin(self):
+        # the working copies (base.Engine.moment_sums); the state's while they are being made
+        return (self.vel, self.spin) if "vel" in self.__dict__ else super()._velocity_and_spin()
+
+    def _moment_arrays(self):
+        # a smooth gas reads the state's spins, in the state's order: sphere k is ident[k]
+        velocity, spin, v_at, w_at, order = super()._moment_arrays()
+        if "vel" in self.__dict__ and not self.own_spin:
+            order = self.ident
+        return velocity, spin, v_at, w_at, order
+
     def _copy(self, forward: bool, ck: dict | None = None) -> None:
         """Live state into the checkpoint ``ck`` (the step's by default), or back."""
         ck, r = ck or self.ck, self.rule
