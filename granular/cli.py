@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .scene import ENGINE_KINDS
 
 
 def _add_run(sub) -> None:
@@ -22,7 +23,7 @@ def _add_run(sub) -> None:
                        description="Run a scene and write log.h5, energy.png, summary.json and checkpoints.")
     p.add_argument("scene", nargs="?", default=None,
                    help="a scene file, or a shipped scene's name (granular scenes lists them; default: fig1)")
-    p.add_argument("--engine", choices=("edmd", "stepped"), help="override [engine] kind")
+    p.add_argument("--engine", choices=ENGINE_KINDS, help="override [engine] kind")
     p.add_argument("--arch", choices=("cpu", "gpu"), help="override [engine] arch")
     p.add_argument("--out", type=Path, help="output folder (default: renders/<scene>/)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",

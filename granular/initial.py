@@ -47,8 +47,11 @@ def make_initial_state(scene, orientation: bool = False):
     """The scene's start: lattice, melted by elastic smooth EDMD, then fresh Maxwellian
     velocities and spins at exactly T(0) and R(0) (see the module docstring).
 
-    Needs Taichi initialised. Returns a :class:`granular.state.State`.
+    Needs Taichi initialised. Returns a :class:`granular.state.State`. The DSMC engine has no
+    positions: its start is the velocities and spins alone (:func:`velocities_only`).
     """
+    if scene.engine.kind == "dsmc":
+        return velocities_only(scene)
     from .collision import RuleFlags
     from .engines.edmd import EventDrivenEngine
     from .state import State
@@ -70,3 +73,17 @@ def make_initial_state(scene, orientation: bool = False):
     velocity = maxwellian(s.n, init.temperature_translational, rng)
     spin = maxwellian(s.n, init.temperature_rotational, rng, zero_mean=False, moment_of_inertia=inertia)
     return State.from_numpy(position, velocity, spin, L, s.inertia_factor, orientation=orientation)
+
+
+def velocities_only(scene):
+    """The start of a gas without positions (the DSMC engine): Maxwellian velocities and spins
+    at exactly T(0) and R(0), zero momentum, drawn from the scene's seed (a stream of its own,
+    so not the velocities of an MD start from the same seed)."""
+    from .state import State
+
+    s, init = scene.system, scene.initial
+    rng = np.random.default_rng(s.seed)
+    velocity = maxwellian(s.n, init.temperature_translational, rng)
+    spin = maxwellian(s.n, init.temperature_rotational, rng, zero_mean=False,
+                      moment_of_inertia=s.inertia_factor / 4.0)
+    return State.without_positions(velocity, spin, box_length(s.n, s.packing_fraction), s.inertia_factor)

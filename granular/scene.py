@@ -28,6 +28,7 @@ __all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene",
 
 
 # --------------------------------------------------------------------------- sections
+ENGINE_KINDS = ("edmd", "stepped", "dsmc")  # granular.engines builds each
 
 
 @dataclass(frozen=True)
@@ -75,10 +76,11 @@ class Initial:
 class Engine:
     """Which engine advances the state, and its accuracy settings."""
 
-    kind: str = param("edmd", choices=("edmd", "stepped"),
-                      doc="exact event-driven (edmd) or parallel time-stepped (stepped)")
+    kind: str = param("edmd", choices=ENGINE_KINDS,
+                      doc="exact event-driven (edmd), parallel time-stepped (stepped), or the Boltzmann "
+                          "equation without positions (dsmc, docs/beyond-maxwellian.md)")
     arch: str = param("cpu", choices=("cpu", "gpu"), doc="where the kernels run (gpu: CUDA)")
-    precision: str = param("f64", choices=("f64", "f32"), doc="stepped only; edmd is always f64")
+    precision: str = param("f64", choices=("f64", "f32"), doc="stepped only; edmd and dsmc are always f64")
     rescale_factor: float = param(
         1e4, lo=1.0, lo_open=True, hi=1e100,
         doc="when T has fallen by this factor, velocities and spins are rescaled back")
@@ -108,6 +110,7 @@ class Log:
                                                  doc="and a point at least this often")
     first_time: float = param(0.01, lo=0.0, lo_open=True,
                               doc="first log-spaced point, in initial Enskog mean free times")
+    cumulants: bool = param(True, doc="log the cumulants a20, a02, a11 and the spin-velocity alignment")
 
 
 SNAPSHOT_FORMATS = ("h5md", "gsd", "both")
@@ -194,15 +197,27 @@ def _parse_override(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
+def _dsmc_checks(scene: Scene) -> None:
+    """The DSMC engine has velocities and spins but no positions (docs/beyond-maxwellian.md)."""
+    for section in ("snapshots", "render"):
+        if getattr(scene, section) is not None:
+            raise SceneError(f"[{section}] needs positions, and engine.kind = 'dsmc' has none "
+                             f"(drop [{section}] or use edmd or stepped)")
+    if scene.engine.precision != "f64":
+        raise SceneError("engine.precision = 'f32' is only for engine.kind = 'stepped' (dsmc is f64)")
+
+
 def _cross_checks(scene: Scene) -> None:
     """Checks that involve more than one field."""
     s = scene.system
     L = s.box_length
-    if L < 4.0:
+    if scene.engine.kind == "dsmc":
+        _dsmc_checks(scene)
+    elif L < 4.0:
         raise SceneError(
             f"system.n = {s.n} is too small for system.packing_fraction = {s.packing_fraction:g}: "
             f"the box edge {L:.3g} must be at least 4 diameters (raise n or lower the packing fraction)")
-    if lattice_cells(s.n, s.packing_fraction) is None:
+    if scene.engine.kind != "dsmc" and lattice_cells(s.n, s.packing_fraction) is None:
         m = math.ceil((s.n / 4.0) ** (1.0 / 3.0))
         raise SceneError(
             f"system.n = {s.n} cannot start without overlaps at system.packing_fraction = "

@@ -21,16 +21,18 @@ class State:
 
     ``clock[i]`` is the internal time at which particle i's position was last brought
     up to date (delayed states: r_i(t) = position[i] + velocity[i] (t - clock[i])).
-    ``orientation`` (unit quaternions, w-x-y-z) exists only when asked for.
+    ``orientation`` (unit quaternions, w-x-y-z) exists only when asked for. A state of
+    velocities and spins only (the DSMC engine's, :meth:`without_positions`) has no
+    ``position`` and no ``clock`` (both None).
     """
 
     n: int
     box_length: float
     inertia_factor: float
-    position: ti.Ndarray
+    position: ti.Ndarray | None
     velocity: ti.Ndarray
     spin: ti.Ndarray
-    clock: ti.Ndarray
+    clock: ti.Ndarray | None
     orientation: ti.Ndarray | None = None
     velocity_scale: float = 1.0
     time_offset: float = 0.0
@@ -55,6 +57,23 @@ class State:
         return cls(n=n, box_length=float(box_length), inertia_factor=float(inertia_factor),
                    clock=clock, orientation=quat, **arrays)
 
+    @classmethod
+    def without_positions(cls, velocity: np.ndarray, spin: np.ndarray, box_length: float,
+                          inertia_factor: float) -> "State":
+        """Velocities and spins of a homogeneous gas in a box of edge ``box_length`` (which sets
+        the density), no positions."""
+        n = len(velocity)
+        arrays = {}
+        for name, value in (("velocity", velocity), ("spin", spin)):
+            arrays[name] = ti.Vector.ndarray(3, ti.f64, shape=n)
+            arrays[name].from_numpy(np.ascontiguousarray(value, dtype=np.float64))
+        return cls(n=n, box_length=float(box_length), inertia_factor=float(inertia_factor),
+                   position=None, clock=None, **arrays)
+
+    @property
+    def has_positions(self) -> bool:
+        return self.position is not None
+
     def physical_velocity(self) -> np.ndarray:
         return self.velocity.to_numpy() / self.velocity_scale
 
@@ -63,4 +82,6 @@ class State:
 
     def wrapped_position(self) -> np.ndarray:
         """Positions in [0, L) (valid after the engine synchronised all clocks)."""
+        if self.position is None:
+            raise ValueError("this state has no positions (engine.kind = 'dsmc')")
         return np.mod(self.position.to_numpy(), self.box_length)

@@ -19,16 +19,15 @@ def _engine(scene, orientation=False):
 def _final(engine) -> dict:
     engine.synchronise()
     st = engine.state
-    out = {k: getattr(st, k).to_numpy() for k in ("position", "velocity", "spin", "clock")}
-    if st.orientation is not None:
-        out["orientation"] = st.orientation.to_numpy()
+    out = {k: getattr(st, k).to_numpy() for k in ("position", "velocity", "spin", "clock", "orientation")
+           if getattr(st, k) is not None}  # dsmc has neither positions nor orientations
     out["time"] = engine.time
     out["collisions"] = engine.collisions
     return out
 
 
-@pytest.mark.parametrize("kind,extra", [("edmd", ""), ("stepped", ""), ("edmd", "tc = 1e-3"),
-                                        ("stepped", "tc = 1e-3")])
+@pytest.mark.parametrize("kind,extra", [("edmd", ""), ("stepped", ""), ("dsmc", ""), ("edmd", "tc = 1e-3"),
+                                        ("stepped", "tc = 1e-3"), ("dsmc", "tc = 1e-3")])
 def test_restored_engine_goes_on_bit_for_bit(kind, extra):
     scene = make_scene(n=500, phi=0.25, e=0.7, beta=0.4, extra=extra, overrides=[f"engine.kind={kind}",
                                                                                 "engine.rescale_factor=3"])
@@ -48,7 +47,8 @@ def test_restored_engine_goes_on_bit_for_bit(kind, extra):
     fa, fb = _final(a), _final(b)
     assert fa["collisions"] == fb["collisions"] > 1000
     assert fa["time"] == fb["time"]
-    for key in ("position", "velocity", "spin", "clock", "orientation"):
+    assert fa.keys() == fb.keys()
+    for key in fa:
         assert np.array_equal(fa[key], fb[key]), key
     assert a.state.velocity_scale == b.state.velocity_scale > 1.0  # rescaled on the way
     assert a.energy_lost == b.energy_lost or kind == "stepped"  # stepped sums losses in parallel

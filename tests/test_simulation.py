@@ -24,7 +24,7 @@ class Reader(Observer):
         self.rows.append(dict(sim.observables()))
 
 
-@pytest.mark.parametrize("kind", ["edmd", "stepped"])
+@pytest.mark.parametrize("kind", ["edmd", "stepped", "dsmc"])
 def test_readings_equal_synchronised_stops(kind):
     """The same run observed at the log's times by a reader (no stop of the dynamics for it) and
     by an observer that makes the engine stop and synchronise there: at every log-spaced time

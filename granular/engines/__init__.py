@@ -3,13 +3,11 @@
 engine's kernels."""
 
 from ..collision import RuleFlags
+from ..scene import ENGINE_KINDS  # the kinds a scene may name
 from ..state import State
 from .base import CollapseError, Engine
 
 __all__ = ["Engine", "CollapseError", "make_engine", "ENGINE_KINDS"]
-
-#: the engine kinds a scene can name (``[engine] kind``)
-ENGINE_KINDS = ("edmd", "stepped")
 
 
 def make_engine(kind: str, state: State, scene, **options) -> Engine:
@@ -18,11 +16,15 @@ def make_engine(kind: str, state: State, scene, **options) -> Engine:
     rule = RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None)
     common = dict(state=state, rule=rule, normal_restitution=c.normal_restitution,
                   tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
-                  rescale_factor=scene.engine.rescale_factor)
+                  rescale_factor=scene.engine.rescale_factor, observe_cumulants=scene.log.cumulants)
     if kind == "edmd":
         from .edmd import EventDrivenEngine
         return EventDrivenEngine(**common, **options)
     if kind == "stepped":
         from .stepped import SteppedEngine
         return SteppedEngine(**common, settings=scene.engine, **options)
+    if kind == "dsmc":
+        from .dsmc import DSMCEngine
+        return DSMCEngine(**common, seed=scene.system.seed,
+                          packing_fraction=scene.system.packing_fraction, **options)
     raise ValueError(f"unknown engine kind {kind!r}")
