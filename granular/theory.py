@@ -148,3 +148,53 @@ def haff_time(normal_restitution: float, tangential_restitution: float, inertia_
     if decay <= 0.0:
         return math.inf
     return 2.0 / (co.G * decay * math.sqrt(temperature))
+
+
+# --------------------------------------------------------------------------- beyond the Maxwellian
+def sonine_factors(cumulant_a20: float, cumulant_a11: float = 0.0, sonine_b: float = 0.0) -> tuple[float, float, float]:
+    """The factors by which the cumulants change the collisional rates, to first order
+    (docs/beyond-maxwellian.md, the rates in the Sonine approximation):
+    (phi_1, phi_2, phi_omega) = (1 + 3 a20 / 16, 1 - a20 / 16 + a11 / 4 - b / 12, 1 - a20 / 16).
+
+    phi_1 multiplies the terms in T^(3/2) of dT/dt and dR/dt, phi_2 those in T^(1/2) R, and
+    phi_omega the collision frequency. a02 drops out of all three."""
+    a20, a11, b = cumulant_a20, cumulant_a11, sonine_b
+    return 1.0 + 3.0 * a20 / 16.0, 1.0 - a20 / 16.0 + a11 / 4.0 - b / 12.0, 1.0 - a20 / 16.0
+
+
+def sonine_rates(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                 packing_fraction: float, T: float, R: float, cumulant_a20: float, cumulant_a11: float = 0.0,
+                 sonine_b: float = 0.0) -> tuple[float, float]:
+    """(dT/dt, dR/dt) in the first Sonine approximation:
+    dT/dt = G [-A phi_1 T^(3/2) + B phi_2 T^(1/2) R], dR/dt = G [B phi_1 T^(3/2) - C phi_2 T^(1/2) R]
+    (:func:`sonine_factors`; all cumulants zero: the Maxwellian equations)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor, packing_fraction)
+    p1, p2, _ = sonine_factors(cumulant_a20, cumulant_a11, sonine_b)
+    s = math.sqrt(T)
+    return (co.G * (-co.A * p1 * T * s + co.B * p2 * s * R),
+            co.G * (co.B * p1 * T * s - co.C * p2 * s * R))
+
+
+def sonine_rate_matrix(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                       cumulant_a20: float, cumulant_a11: float = 0.0, sonine_b: float = 0.0) -> np.ndarray:
+    """The matrix of d(T, R)/ds in the first Sonine approximation, s = collisions per particle:
+    (4/3) [[-A phi_1, B phi_2], [B phi_1, -C phi_2]] / phi_omega (the collision frequency changes
+    with a20 too)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    p1, p2, pw = sonine_factors(cumulant_a20, cumulant_a11, sonine_b)
+    return 4.0 / 3.0 / pw * np.array([[-co.A * p1, co.B * p2], [co.B * p1, -co.C * p2]])
+
+
+def sonine_ratio(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                 cumulant_a20: float, cumulant_a11: float = 0.0, sonine_b: float = 0.0) -> float:
+    """R/T of the homogeneous cooling state in the first Sonine approximation, given the
+    cumulants: the positive root of B phi_2 theta^2 + (C phi_2 - A phi_1) theta - B phi_1 = 0,
+    theta = c' + sqrt(c'^2 + rho) with rho = phi_1 / phi_2, c' = (A rho - C) / (2 B)
+    (docs/beyond-maxwellian.md; all cumulants zero: :func:`asymptotic_ratio`)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    if co.B == 0.0:
+        return math.inf
+    p1, p2, _ = sonine_factors(cumulant_a20, cumulant_a11, sonine_b)
+    rho = p1 / p2
+    c = (co.A * rho - co.C) / (2.0 * co.B)
+    return c + math.sqrt(c * c + rho)
