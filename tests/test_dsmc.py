@@ -97,14 +97,16 @@ def test_initial_rates_are_the_theory():
 
 
 def test_the_homogeneous_cooling_state_is_nearer_the_sonine_ratio():
-    """e = 0.7, beta = -0.5 (where the Maxwellian r = 3.949 misses MD by 10 %): R/T of the
-    Boltzmann equation and the first Sonine approximation at the measured cumulants agree to
-    2 %, the Maxwellian r misses by more than 8 % (the standard error of R/T over the 40
-    collisions per particle averaged is about 0.5 %)."""
+    """e = 0.7, beta = -0.5 (where the Maxwellian r = 3.949 misses MD by 12 %): after 80
+    collisions per particle, R/T of the Boltzmann equation over the next 40 and the first
+    Sonine approximation at the cumulants measured there agree to 2 %, the Maxwellian r misses
+    by more than 8 % (four seeds gave 0.0 to 0.7 % and 11 to 12 %; the seed-to-seed spread of
+    R/T is 0.4 %)."""
     e, beta = 0.7, -0.5
     r = theory.asymptotic_ratio(e, beta, 0.4)
-    eng = _dsmc(20_000, phi=0.01, e=e, beta=beta, R=r)
-    eng.advance(until_collisions=20 * 20_000 // 2)
+    # R/T relaxes over 1 / 0.07 collisions per particle: start near the plateau, 0.9 r
+    eng = _dsmc(20_000, phi=0.01, e=e, beta=beta, R=0.9 * r)
+    eng.advance(until_collisions=80 * 20_000 // 2)  # the spin cumulant a02 settles slowly
     rows = []
     for _ in range(40):
         eng.advance(until_collisions=eng.collisions + 10_000)
@@ -221,3 +223,22 @@ def test_dsmc_scenes_without_positions():
     assert state.position is None and state.n == 20
     with pytest.raises(ValueError, match="no positions"):
         state.wrapped_position()
+
+
+def test_the_random_numbers_are_splitmix64():
+    """The hash behind every random number is splitmix64's finaliser: its first output from
+    state 0 is 0xE220A8397B1DCDAF, and the Taichi and Python versions agree."""
+    import taichi as ti
+
+    from granular.engines import keyed
+
+    @ti.kernel
+    def hashes(out: ti.types.ndarray(dtype=ti.u64, ndim=1)):
+        for i in range(out.shape[0]):
+            out[i] = keyed.mix64(ti.cast(i, ti.u64) * ti.u64(keyed.GOLDEN) + ti.u64(keyed.GOLDEN))
+
+    out = ti.ndarray(ti.u64, shape=64)
+    hashes(out)
+    got = [int(x) for x in out.to_numpy()]
+    assert got[0] == 0xE220A8397B1DCDAF
+    assert got == [keyed.mix64_numpy(((i + 1) * keyed.GOLDEN) & keyed.MASK64) for i in range(64)]
