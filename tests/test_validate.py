@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from granular.validation import engines, figures, rates, ratio
+from granular.validation import engines, figures, non_gaussian, rates, ratio
 from granular.validation.jobs import homogeneity, run_job
 from granular.validation.report import SECTIONS, write_report
 
@@ -54,6 +54,8 @@ CASES = {
     "initial_rates": (rates, lambda: _tiny(rates.rate_jobs(True), n=400)),
     "ratio": (ratio, lambda: _tiny(ratio.jobs(True), extra=("run.until_collisions_per_particle=30",))),
     "enskog": (rates, lambda: _tiny(rates.enskog_jobs(True), groups=3)),
+    "cumulants": (non_gaussian, lambda: _tiny(non_gaussian.jobs(True), groups=2, n=500,
+                                              extra=("run.until_collisions_per_particle=3",))),
     "engines": (engines, lambda: _tiny(engines.jobs(True), groups=3, n=108,
                                         extra=("run.until_collisions_per_particle=2",))),
 }

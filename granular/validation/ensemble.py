@@ -44,7 +44,11 @@ def pm(mean: float, err: float, digits: int = 4) -> str:
 
 
 def homogeneous(runs: list[dict]) -> tuple[bool, float, float]:
-    """(all runs homogeneous to the end, largest density index, largest flow index)."""
+    """(all runs homogeneous to the end, largest density index, largest flow index); runs
+    without positions (DSMC) are homogeneous by construction (indices NaN)."""
+    runs = [r for r in runs if "density_index" in r["rows"]]
+    if not runs:
+        return True, math.nan, math.nan
     density = max(max(r["rows"]["density_index"]) for r in runs)
     flow = max(max(r["rows"]["flow_index"]) for r in runs)
     return density < DENSITY_INDEX_LIMIT and flow < FLOW_INDEX_LIMIT, density, flow
@@ -55,6 +59,8 @@ def onset(runs: list[dict], axis_key: str = "time") -> float:
     first = math.inf
     for r in runs:
         rows = r["rows"]
+        if "density_index" not in rows:
+            continue
         for x, d, f in zip(rows[axis_key], rows["density_index"], rows["flow_index"]):
             if d >= DENSITY_INDEX_LIMIT or f >= FLOW_INDEX_LIMIT:
                 first = min(first, x)

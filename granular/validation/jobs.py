@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..cumulants import CUMULANT_NAMES
 from ..observers.base import Observer
 from ..triggers import AtTimes, EveryCollisions, Trigger
 
@@ -71,23 +72,26 @@ def homogeneity(position: np.ndarray, velocity: np.ndarray, box_length: float,
 
 
 class Recorder(Observer):
-    """Records time, collisions, T, R and the homogeneity indices at every firing."""
+    """Records time, collisions, T, R, the cumulants (where the engine logs them) and, where
+    there are positions, the homogeneity indices at every firing."""
 
     def __init__(self, trigger: Trigger):
         self.trigger = trigger
         self.rows: dict[str, list[float]] = {k: [] for k in (
             "time", "collisions_per_particle", "collisions", "temperature_translational",
-            "temperature_rotational", "density_index", "flow_index")}
+            "temperature_rotational")}
 
     def observe(self, sim) -> None:
         o = sim.observables()
         st = sim.state
-        density, flow = homogeneity(st.wrapped_position(), st.physical_velocity(), st.box_length)
-        for k, v in (("time", o["time"]), ("collisions_per_particle", o["collisions_per_particle"]),
-                     ("collisions", o["collisions"]), ("temperature_translational", o["temperature_translational"]),
-                     ("temperature_rotational", o["temperature_rotational"]),
-                     ("density_index", density), ("flow_index", flow)):
-            self.rows[k].append(float(v))
+        row = {k: o[k] for k in ("time", "collisions_per_particle", "collisions", "temperature_translational",
+                                 "temperature_rotational")}
+        row.update({k: o[k] for k in CUMULANT_NAMES if k in o})
+        if st.has_positions:  # the DSMC engine has none: homogeneous by construction
+            row["density_index"], row["flow_index"] = homogeneity(st.wrapped_position(), st.physical_velocity(),
+                                                                  st.box_length)
+        for k, v in row.items():
+            self.rows.setdefault(k, []).append(float(v))
 
 
 def run_job(job: Job) -> dict:

@@ -20,7 +20,7 @@ from typing import Callable
 from .. import __version__
 from ..machine import describe
 from ..runner import Cluster, ClusterError, Runner
-from . import engines, figures, rates, ratio
+from . import engines, figures, non_gaussian, rates, ratio
 from .jobs import Job, run_job
 
 
@@ -35,7 +35,8 @@ class Section:
 SECTIONS = (
     Section("figures", figures.jobs, figures.report, 1.0),
     Section("initial_rates", rates.rate_jobs, rates.rate_report, 0.2),
-    Section("ratio", ratio.jobs, ratio.report, 0.3),
+    Section("ratio", ratio.jobs, ratio.report, 0.6),
+    Section("cumulants", non_gaussian.jobs, non_gaussian.report, 0.3),
     Section("enskog", rates.enskog_jobs, rates.enskog_report, 0.1),
     Section("engines", engines.jobs, engines.report, 0.2),
 )
