@@ -52,8 +52,8 @@ NO_LIMIT = 2**62
 CELL_SIZE = 16384   # spheres a cell: ~0.85 MB of velocities, spins and speed bounds, a core's L2
 WINDOW = 2.0        # collisions per particle between two dealings
 SPEED_MARGIN = 1.0 + 2.0 ** -20  # s_i = |v_i| rounded up into f32, with room for round-off
-MERGE_COLLISIONS = 1024
-REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests  # the last collisions before a collision stop are played in time order
+MERGE_COLLISIONS = 1024  # about this many collisions before a collision stop are played in time order
+REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests
 
 # slots of ``par`` (f64, set by the host)
 P_RATE, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE = range(8)
@@ -437,14 +437,14 @@ class DSMCEngine(Engine):
         rate = self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)  # Enskog's, per sphere
         self.window_end = self._now + (self.window_length / rate if rate > 0 else math.inf)
 
-    def _play(self, t_stop: float, collision_stop: int, in_order: bool) -> float:
-        """Play the cells up to t_stop (and collision_stop); returns the earliest next test."""
+    def _play(self, t_stop: float, collision_stop: int, in_order: bool) -> None:
+        """Play the cells up to internal time t_stop (and collision_stop, see the kernels), in
+        parallel or one test at a time in time order."""
         r = self.rule
         kernel = merge if in_order else play_cells
         out = kernel(self.seed, self.window, self.cells, t_stop, collision_stop, *self._cell_arrays(),
                      r.rough, r.friction, r.tc)
         self._take(out)
-        return float(out[4])
 
     # ------------------------------------------------------------------ interface
     @property
@@ -455,7 +455,7 @@ class DSMCEngine(Engine):
         """Nothing to do: the state's velocities and spins are the engine's."""
 
     def _advance(self, until_time: float, until_collisions: float) -> None:
-        collision_stop = int(min(until_collisions, 2**62))
+        collision_stop = int(min(until_collisions, NO_LIMIT))
         while self.collisions < collision_stop:
             if not self._now < self.window_end:
                 self._begin_window()
@@ -469,8 +469,8 @@ class DSMCEngine(Engine):
                 if self.collisions >= collision_stop:
                     self._now = self._latest_test
                     break
-            elif self.cells > 1 and collision_stop < 2**62:
-                # half the collisions still to come, at the rate of the window so far
+            elif self.cells > 1 and collision_stop < NO_LIMIT:
+                # in parallel up to when half the collisions still to come have happened
                 rate = self._collision_rate()
                 target = min(target, self._now + 0.5 * remaining / rate)
                 self._play(target, collision_stop, in_order=False)

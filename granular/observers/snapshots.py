@@ -19,11 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from ..triggers import Trigger
 from .base import Observer
-from .h5md import H5MDFile, TimeSeries, _STR, open_for_reading, read_series, truncate_series
+from .h5md import H5MDFile, TimeSeries, _STR, open_for_reading, read_series, series_rows, truncate_series
 
 GROUP = "all"
 
@@ -71,6 +72,21 @@ def read_h5md_snapshots(path: Path | str) -> SnapshotFrames:
     values = {name: v[2][:n] for name, v in parts.items()}
     values["box_length"] = values["box_length"][:, 0]
     return SnapshotFrames(step=step[:n], time=time[:n], **values)
+
+
+def cut_unreadable_frames(path: Path) -> None:
+    """Cut the last frames of a closed snapshot file that do not read back whole. A write that
+    failed on a full disk can take along the chunk index of a frame flushed before it (HDF5
+    rewrites the index), which then reads as its fill value, NaN, once the file is reopened."""
+    with h5py.File(path, "r+") as f:
+        group = f[f"particles/{GROUP}"]
+        values = [group[name]["value"] for name in ("position", "velocity", "angular_velocity") if name in group]
+        rows = series_rows(group)
+        frames = rows
+        while frames > 0 and not all(np.all(np.isfinite(v[frames - 1])) for v in values):
+            frames -= 1
+        if frames < rows:
+            truncate_series(group, frames)
 
 
 class Snapshots(Observer):
@@ -149,6 +165,8 @@ class Snapshots(Observer):
                     truncate_series(self._group, self._rollback)
             finally:
                 h5.release()
+            if self._rollback is not None and h5.closed:
+                cut_unreadable_frames(self.path)
 
     def checkpoint(self) -> dict:
         if self.h5 is not None:  # (a closed file is complete on disk)
