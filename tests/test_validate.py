@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from granular.cumulants import CUMULANT_NAMES
 from granular.validation import engines, figures, non_gaussian, rates, ratio
 from granular.validation.jobs import homogeneity, run_job
 from granular.validation.report import SECTIONS, write_report
@@ -34,6 +35,9 @@ def test_initial_slope_recovers_a_known_rate():
     curve = 1 - 0.2 * s + 0.05 * s ** 2
     noisy = curve + np.random.default_rng(1).normal(scale=1e-4, size=s.size) * (s > 0)
     assert rates._initial_slope(s, noisy, curve, -0.2) == pytest.approx(-0.2, abs=2e-3)
+
+
+SPIN_CUMULANTS = tuple(name for name in CUMULANT_NAMES if name != "cumulant_a20")
 
 
 def _tiny(jobs, groups=2, seeds=2, n=250, extra=()):
@@ -68,7 +72,9 @@ def test_each_section_runs_and_reports(name, tmp_path):
     results = [run_job(j) for j in jobs]
     for r in results:
         assert r["error"] is None
-        assert all(np.all(np.isfinite(v)) for v in r["rows"].values())
+        spinless = not np.any(r["rows"]["temperature_rotational"])
+        for key, v in r["rows"].items():  # the spin cumulants are undefined (NaN) in a gas without spins
+            assert np.all(np.isfinite(v)) or (spinless and key in SPIN_CUMULANTS), key
         json.dumps(r)                                   # plain data, as runs.jsonl needs
     markdown, headline = section.report(results, len(jobs) + 1, tmp_path)
     assert markdown.startswith("## ") and "Incomplete: " in markdown and "|---|" in markdown
