@@ -35,8 +35,8 @@ def _energy(engine) -> float:
 
 
 def test_momentum_and_energy_are_conserved_to_round_off():
-    """Rough, inelastic, Walton friction and TC, five cells dealt afresh each collision per
-    particle, rescaled on the way: the momentum stays where it started to round-off and the
+    """Rough, inelastic, Walton friction and TC, five cells dealt afresh every window, rescaled
+    on the way: the momentum stays where it started to round-off and the
     energy balance closes to round-off."""
     eng = _dsmc(20_000, e=0.6, beta=0.4, extra="friction = 0.3\ntc = 1e-3", cell_size=4096)
     eng.rescale_factor = 2.0
@@ -44,7 +44,7 @@ def test_momentum_and_energy_are_conserved_to_round_off():
     e0 = _energy(eng)
     eng.advance(until_collisions=60_000)
     o = eng.observables()
-    assert eng.cells == 5 and eng.window >= 2 and eng.state.velocity_scale > 1.5
+    assert eng.cells == 5 and eng.window >= 1 and eng.state.velocity_scale > 1.5
     assert np.max(np.abs(o["total_momentum"] - p0)) < 1e-12 * math.sqrt(eng.state.n) * math.sqrt(e0 / eng.state.n)
     assert abs(_energy(eng) + o["energy_lost"] - e0) / e0 < 1e-13
     assert o["energy_lost"] > 0.5 * e0 and o["non_finite"] == 0

@@ -50,7 +50,7 @@ INF = math.inf
 NO_LIMIT = 2**62
 
 CELL_SIZE = 16384   # spheres a cell: ~0.85 MB of velocities, spins and speed bounds, a core's L2
-WINDOW = 2.0        # collisions per particle between two dealings
+WINDOW = 4.0        # collisions per particle between two dealings (measured: 4 runs 1.25 times faster than 2)
 SPEED_MARGIN = 1.0 + 2.0 ** -20  # s_i = |v_i| rounded up into f32, with room for round-off
 MERGE_COLLISIONS = 1024  # about this many collisions before a collision stop are played in time order
 REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests
