@@ -205,7 +205,9 @@ def _add_validate(sub) -> None:
 
     p = sub.add_parser("validate", help="the kinetic theory against the exact dynamics (report with plots)",
                        description="Reproduce the paper's figures and check the theory (initial rates, R/T on a "
-                                   "grid, Enskog rate, t^-2 law, both engines); writes validation.md and PNGs.")
+                                   "grid from MD and DSMC beside the Maxwellian and the Sonine theory, the "
+                                   "cumulants of Fig. 1, Enskog rate, t^-2 law, both MD engines); writes "
+                                   "validation.md and PNGs.")
     p.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
     p.add_argument("--out", type=Path, default=Path("renders") / "validation", help="report folder")
     from .runner import add_cluster_arguments

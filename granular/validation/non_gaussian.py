@@ -95,7 +95,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
                              color=colour, label=f"{name.replace('cumulant_', '')} {engine}")
         Ts, Rs = sonine_curve(s, means["cumulant_a20"][0], means["cumulant_a11"][0], means["b"][0], e, beta, k, T0, R0)
         if engine == "edmd":
-            axes[0].plot(s, Rs / Ts, "-", color="C3", lw=1.1, label="Sonine along edmd's cumulants")
+            axes[0].plot(s, Rs / Ts, "-", color="C3", lw=1.6, zorder=5, label="Sonine along edmd's cumulants")
         late = s >= 0.75 * s[-1]
         plateau = mean_error(ratio[:, late].mean(axis=1))
         cum = {name: mean_error(v[:, late].mean(axis=1)) for name, v in values.items()}
@@ -109,7 +109,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
                         f"a11 {cum['cumulant_a11'][0]:+.3f}, a02 {cum['cumulant_a02'][0]:+.3f}")
     s_th = np.linspace(0.0, float(s[-1]), 400)
     T_th, R_th = theory.temperatures_vs_collisions(s_th, e, beta, k, T0, R0)
-    axes[0].plot(s_th, R_th / T_th, "k--", lw=0.9, label="Maxwellian theory")
+    axes[0].plot(s_th, R_th / T_th, "k--", lw=0.9, zorder=5, label="Maxwellian theory")
     axes[0].set_ylabel("R / T")
     axes[1].set_ylabel("a20, a11")
     axes[2].set_ylabel("a02, b")

@@ -29,7 +29,7 @@ class Section:
     name: str
     jobs: Callable[[bool], list[Job]]
     report: Callable[[list[dict], int, Path], tuple[str, str]]   # (markdown, headline)
-    minutes_full: float        # its share of a full run's wall time (1.8 min, 2 workers, this 2-core machine, quiet)
+    minutes_full: float        # its share of a full run's wall time (about 4 min, 2 workers, this 2-core machine, quiet)
 
 
 SECTIONS = (
