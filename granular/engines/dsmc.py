@@ -257,6 +257,7 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
             spin_to[x] = spin[y]
             if ti.static(tc):
                 last_to[x] = last[y]
+    ti.loop_config(block_dim=1)  # one cell a task, so that the cells spread over the threads
     for c in range(cells):
         first, end = cell_range(c, n, cells)
         for i in range(first, end):
@@ -281,6 +282,7 @@ def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, coll
     play also stops right after the collision that makes ``collision_stop`` (with more, the
     host stops in collisions by :func:`merge`). Returns :func:`summary`."""
     n = vel.shape[0]
+    ti.loop_config(block_dim=1)  # one cell a task, so that the cells spread over the threads
     for c in range(cells):
         coef = coefficients(par)
         budget = ti.i64(NO_LIMIT)
