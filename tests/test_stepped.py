@@ -455,3 +455,19 @@ def test_f32_follows_f64_to_its_round_off():
     for ref_seq, my_seq in zip(per_particle(reference, n), per_particle(mine, n)):
         assert [p for p, _ in ref_seq] == [p for p, _ in my_seq]
         assert np.allclose([x for _, x in ref_seq], [x for _, x in my_seq], rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("cumulants", ["true", "false"])
+def test_a_smooth_gas_keeps_its_spins_through_rescales(cumulants):
+    """beta = -1 with R(0) = 1: the spins never change, so R stays 1 (to round-off) in every
+    reading and after rescales (rescale_factor 2: several in 3000 collisions), as in edmd. A
+    smooth gas whose spins the bins or the rescale skipped reads R = 0 or R falling as T."""
+    scene = make_scene(n=300, phi=0.2, e=0.8, beta=-1.0, seed=3, R=1.0,
+                       overrides=["engine.kind=stepped", "engine.rescale_factor=2",
+                                  f"log.cumulants={cumulants}"])
+    eng = stepped(scene, make_initial_state(scene))
+    readings = eng.advance(until_collisions=3000, observe_times=[0.5, 1.0, 2.0])
+    assert eng.state.velocity_scale > 1.9  # two rescales at least
+    for r in [*readings, eng.observables()]:
+        assert r["temperature_rotational"] == pytest.approx(1.0, rel=1e-12)
+    assert eng.observables()["temperature_translational"] < 0.2

@@ -1,7 +1,9 @@
 """How the stepped engine's step is launched and observed changes nothing: one serial task or
 parallel tasks, 1, 2 or 8 rounds per launch, bound or plain kernel calls give the same
-collisions and the same state bit for bit; observation times never cut a step, and the
-readings taken on the way are the synchronised values at those times."""
+collisions and the same state bit for bit; observation times never cut a step of a log
+without cumulants, and the readings taken on the way are the synchronised values at those
+times; with cumulants each observation time ends a step, and its reading is the synchronised
+observables there, cumulants and all."""
 
 import numpy as np
 import pytest
@@ -13,9 +15,10 @@ from granular.state import State
 from conftest import make_scene
 
 
-def start(n=400, phi=0.25, e=0.85, beta=0.3, seed=5, extra=""):
+def start(n=400, phi=0.25, e=0.85, beta=0.3, seed=5, extra="", cumulants=False):
     scene = make_scene(n=n, phi=phi, e=e, beta=beta, seed=seed, extra=extra,
-                       overrides=["engine.kind=stepped", "engine.step_fraction=0.5"])
+                       overrides=["engine.kind=stepped", "engine.step_fraction=0.5",
+                                  f"log.cumulants={str(cumulants).lower()}"])
     s0 = make_initial_state(scene)
     arrays = [a.to_numpy() for a in (s0.position, s0.velocity, s0.spin)]
     return scene, lambda: State.from_numpy(*arrays, s0.box_length, s0.inertia_factor)
@@ -100,3 +103,26 @@ def test_readings_are_the_synchronised_values_at_their_times():
             assert r[key] == pytest.approx(s[key], rel=1e-13, abs=1e-13), key
         np.testing.assert_allclose(r["total_momentum"], s["total_momentum"], rtol=0, atol=1e-13)
         assert r["non_finite"] == s["non_finite"] == 0
+
+
+def test_readings_with_cumulants_end_steps_at_their_times():
+    """A log with cumulants: each observation time ends a step (the fourth moments are read
+    from every sphere there), and the reading equals the synchronised observables of a run
+    stopped at that time, to the last bit, cumulants included."""
+    scene, fresh = start(n=300, cumulants=True)
+    plain = make_engine("stepped", fresh(), scene)
+    plain.advance(until_collisions=900)
+    times = list(np.linspace(0.05, 0.9, 7) * plain.time)
+    stopped = make_engine("stepped", fresh(), scene)
+    synced = []
+    for t in times:
+        stopped.advance(until_time=t)
+        synced.append(stopped.observables())
+    observed = make_engine("stepped", fresh(), scene)
+    readings = observed.advance(until_collisions=900, observe_times=times)
+    assert [r["time"] for r in readings] == times
+    assert observed.counters()["steps"] > plain.counters()["steps"]  # cut at the times
+    for r, s in zip(readings, synced):
+        assert set(r) == set(s) and "cumulant_a20" in r
+        for key, value in s.items():
+            assert np.array_equal(r[key], value), key

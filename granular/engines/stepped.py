@@ -825,7 +825,7 @@ def exchange(to_state: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
 
 
 @ti.kernel
-def kinetic_sums(vel: vec3a, spin: vec3a, chunk: f64a, rough: ti.template()) -> ti.types.vector(6, ti.f64):
+def kinetic_sums(vel: vec3a, spin: vec3a, chunk: f64a) -> ti.types.vector(6, ti.f64):
     """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count] in f64: each chunk summed
     in order in parallel, then the chunks in order (module reduce): the same bits on any number
     of threads."""
@@ -836,9 +836,7 @@ def kinetic_sums(vel: vec3a, spin: vec3a, chunk: f64a, rough: ti.template()) -> 
         s = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
         for i in range(c * per, ti.min(n, (c + 1) * per)):
             v = ti.cast(vel[i], ti.f64)
-            w = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-            if ti.static(rough):
-                w = ti.cast(spin[i], ti.f64)
+            w = ti.cast(spin[i], ti.f64)  # a smooth gas's spins stay as they were, but count
             s += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], ti.cast(non_finite(v, w), ti.f64)])
         for a in ti.static(range(6)):
             chunk[6 * c + a] = s[a]
@@ -858,15 +856,16 @@ def identity(ids: i32a):
 
 
 @ti.kernel
-def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, rough: ti.template(),
-                     real: ti.template()):
-    """v <- (v - drift) factor, w <- w factor; clocks restart at 0 (all equal before).
-    ``drift`` is the mean velocity, zero but for round-off (see Engine._begin_rescale)."""
+def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, clock: f64a, real: ti.template(),
+                     spin_real: ti.template()):
+    """v <- (v - drift) factor, w <- w factor (a smooth gas's spins too: they are in internal
+    units as well); clocks restart at 0 (all equal before). ``drift`` is the mean velocity,
+    zero but for round-off (see Engine._begin_rescale). ``spin_real`` is the spins' type
+    (the state's f64 where the engine keeps no copy)."""
     for i in vel:
         vel[i] = ti.cast((vel[i] - drift) * factor, real)
         clock[i] = 0.0
-        if ti.static(rough):
-            spin[i] = ti.cast(spin[i] * factor, real)
+        spin[i] = ti.cast(spin[i] * factor, spin_real)
 
 
 @ti.kernel
@@ -1245,7 +1244,7 @@ class SteppedEngine(Engine):
         (deterministic parallel sums, kinetic_sums); the state's while they are being made."""
         if "chunk" not in self.__dict__:
             return super().kinetic_sums()
-        return np.asarray(kinetic_sums(self.vel, self.spin, self.chunk, self.rule.rough))
+        return np.asarray(kinetic_sums(self.vel, self.spin, self.chunk))
 
     @property
     def energy_lost(self) -> float:
@@ -1293,20 +1292,36 @@ class SteppedEngine(Engine):
 
     def advance(self, until_time: float = math.inf, until_collisions: float = math.inf,
                 observe_times=(), sync: bool = True) -> list[dict]:
-        """See Engine.advance; the readings come from the observation bins, so the steps run
-        as if there were none."""
-        st = self.state
+        """See Engine.advance. The readings come from the observation bins, so the steps run
+        as if there were none; but the cumulants (``observe_cumulants``) are fourth moments,
+        which bins of per-collision changes cannot carry, so then each observation time ends a
+        step and is read from the working copies."""
         times = [t for t in observe_times if t < until_time][:MAX_OBSERVATIONS]
+        if not self.observe_cumulants:
+            readings = self._binned(until_time, until_collisions, times)
+        else:
+            readings = []
+            for t in times:
+                self._binned(t, until_collisions, [])
+                if t > self.time * (1 + 1e-15):
+                    break  # stopped by the count of collisions first
+                readings.append(dict(self.observables(), time=t))  # t to round-off
+            self._binned(until_time, until_collisions, [])
+        if sync:
+            self.synchronise()
+        return readings
+
+    def _binned(self, until_time: float, until_collisions: float, times: list[float]) -> list[dict]:
+        """Steps to the stop, the readings at physical ``times`` taken from the bins on the
+        way, the energy lost counted, then a rescale if one is due."""
         sums = self.kinetic_sums()
-        self._open_bins([(t - self._epoch) / st.velocity_scale for t in times], sums)
+        self._open_bins([(t - self._epoch) / self.state.velocity_scale for t in times], sums)
         collisions = self.collisions
         self._run(until_time, until_collisions)
         readings, lost = self._readings(times, sums, collisions)
         self._energy_lost += lost
         if self.needs_rescale():
             self._rescale()
-        if sync:
-            self.synchronise()
         return readings
 
     def _advance(self, until_time: float, until_collisions: float) -> None:
@@ -1336,7 +1351,8 @@ class SteppedEngine(Engine):
         """Rescale (see Engine._begin_rescale); the next step rebuilds the lists and predicts
         again (candidate times restart at 0)."""
         factor, drift = self._begin_rescale()
-        scale_velocities(factor, drift, self.vel, self.spin, self.clock, self.rule.rough, self.real)
+        scale_velocities(factor, drift, self.vel, self.spin, self.clock, self.real,
+                         self.real if self.own_spin else ti.f64)
         self._write_par()
         self._dt = self._step_length()
         self._force_rebuild = True
