@@ -86,7 +86,7 @@ def worker(arch: str, sizes: list[int], precisions: list[str], phi: float, cpp: 
                        host_ms_per_step=1e3 * wall / max(steps, 1), steps=steps,
                        launches_per_step=launches / max(steps, 1), rounds_per_step=rounds / max(steps, 1),
                        rounds_per_launch=rounds / max(launches, 1),
-                       bytes_per_sphere=eng.memory_bytes() / n,
+                       bytes_per_sphere=eng.memory_bytes()["total"] / n,
                        counters={k: v for k, v in c1.items() if isinstance(v, (int, float, str))})
             del eng
             if precision == precisions[0]:
@@ -95,7 +95,7 @@ def worker(arch: str, sizes: list[int], precisions: list[str], phi: float, cpp: 
                 e0, t0 = ed.collisions, time.perf_counter()
                 ed.advance(until_collisions=e0 + edmd_collisions)
                 row["edmd_rate"] = (ed.collisions - e0) / (time.perf_counter() - t0)
-                row["edmd_bytes_per_sphere"] = ed.memory_bytes() / n
+                row["edmd_bytes_per_sphere"] = ed.memory_bytes()["total"] / n
                 del ed
             rows.append(row)
             print(json.dumps(row, default=float), flush=True)

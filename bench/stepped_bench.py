@@ -90,7 +90,7 @@ def worker(args) -> dict:
     row = dict(engine=args.engine, threads=args.threads, log=args.log, path=args.path, n=args.n, phi=args.phi,
                collisions=eng.collisions, wall_s=wall, rate=eng.collisions / wall,
                cpu_us_per_collision=1e6 * cpu / eng.collisions,
-               bytes_per_sphere=eng.memory_bytes() / args.n if hasattr(eng, "memory_bytes") else float("nan"))
+               bytes_per_sphere=eng.memory_bytes()["total"] / args.n)
     if steps:
         row.update(steps=len(steps), ms_per_step=1e3 * wall / len(steps), first_step_s=steps[0],
                    ms_per_step_after_first=1e3 * sum(steps[1:]) / max(1, len(steps) - 1),

@@ -3,10 +3,14 @@
 Sections (``--only`` picks some):
 
 * ``throughput`` -- collisions per second of both engines, and particle-steps per second of
-  ``stepped``, against N at one packing fraction and against phi at one N. The gas is
-  elastic and rough (``e = 1, beta = 1``: spins on, energy conserved), so it stays
-  homogeneous and stationary while it is timed; ``stepped`` uses the scene defaults
-  (``rule = "exact"``, step 0.15 mean free times, automatic skin).
+  ``stepped``, against N at one packing fraction and against phi at one N, each two ways: the
+  bare engine (``engine.advance``) and the path of ``granular run`` (the Simulation that
+  ``run.build_simulation`` makes, with the scene's default energy log, timed over
+  ``Simulation.run`` as a whole: observations, log writes and the final synchronisation
+  included), so any cost of the path shows as the ratio of the two. The gas is elastic and
+  rough (``e = 1, beta = 1``: spins on, energy conserved), so it stays homogeneous and
+  stationary while it is timed; ``stepped`` uses the scene defaults (``rule = "exact"``,
+  step 0.15 mean free times, automatic skin).
 * ``features`` -- the cost of each optional feature (spins, Walton friction, TC, snapshots,
   rendering) with it off, compiled in (or present) but idle, and on, against an elastic
   smooth gas. Spin, friction and TC code is switched at compile time (``RuleFlags``); the
@@ -16,10 +20,12 @@ Sections (``--only`` picks some):
   interleaved, repeat by repeat, so that a neighbour's load hits all of them alike.
 
 Timing rules: every engine is built (which compiles its kernels) and advanced a warm-up of
-collisions before anything is timed; a repeat times ``engine.advance`` over a fixed number of
-collisions (and, for the observer features, the observers' own work at their schedule);
-each figure is the median over repeats, with min and max. The initial state (lattice and
-melt) is made outside the timings.
+collisions before anything is timed; a bare repeat times ``engine.advance`` over a fixed
+number of collisions (and, for the observer features, the observers' own work at their
+schedule); a run repeat builds a new Simulation from a copy of the same start (not timed) and
+times its ``run`` to as many collisions; bare and run repeats alternate. Each figure is the
+median over repeats, with min and max. The initial state (lattice and melt) is made outside
+the timings.
 
 Outputs in ``--out`` (default ``renders/bench``): ``bench.json`` (the machine, the plan, every
 repeat of every measurement), ``bench.md`` (tables) and ``throughput.png``, all rewritten
@@ -65,6 +71,7 @@ class Plan:
     stepped_n: tuple[int, ...] = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
     edmd_phi: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
     stepped_phi: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45)
+    run_path: bool = True                      # throughput also through the path of `granular run`
     edmd_work: int = 500_000                   # collisions per timed repeat (or N/2 if more)
     stepped_work: int = 50_000
     warmup_collisions_per_particle: float = 0.2
@@ -128,8 +135,10 @@ class Measurement:
     label: str = ""
     feature: str = ""
     variant: str = ""                    # features: off | idle | on
+    path: str = "bare"                   # throughput: bare (engine.advance) | run (Simulation.run)
     settings: dict = field(default_factory=dict)
     wall_seconds: list[float] = field(default_factory=list)
+    engine_seconds: list[float] = field(default_factory=list)  # run: Simulation.wall_seconds
     collisions: list[int] = field(default_factory=list)
     steps: list[int] = field(default_factory=list)
     observations: list[int] = field(default_factory=list)
@@ -138,7 +147,7 @@ class Measurement:
         return spread([c / w for c, w in zip(self.collisions, self.wall_seconds)])
 
     def particle_steps(self) -> dict | None:
-        if self.engine != "stepped":
+        if self.engine != "stepped" or not self.steps:
             return None
         return spread([s * self.n / w for s, w in zip(self.steps, self.wall_seconds)])
 
@@ -304,6 +313,36 @@ def time_repeats(runs: list[tuple[TimedRun, Measurement]], repeats: int, plan: P
         report.add(m)
 
 
+SPARSE_LOG = ("log.points_per_decade=1", "log.every_collisions_per_particle=100")
+
+
+def run_scene_for(scene: Scene, kind: str, collisions: int, overrides: tuple[str, ...] = ()) -> Scene:
+    """The scene with engine ``kind``, ``[run]`` stopping after ``collisions`` collisions, and
+    the default log unless ``overrides`` (``--set`` strings) say otherwise (``SPARSE_LOG``)."""
+    overrides = [*scene.overrides, f"engine.kind={kind}",
+                 f"run.until_collisions_per_particle={2.0 * collisions / scene.system.n!r}", *overrides]
+    return load_scene_text(scene.source, scene.name, overrides)
+
+
+def time_run_path(template, scene: Scene, kind: str, collisions: int, scratch: Path,
+                  overrides: tuple[str, ...] = ()) -> tuple[float, float, int, int]:
+    """One repeat through the path of ``granular run``: a Simulation made by the same builder
+    (engine ``kind``, the energy log into ``scratch``) from a copy of ``template``, timed over
+    ``Simulation.run``. Returns (wall seconds, engine seconds, collisions, steps)."""
+    from .run import build_simulation
+
+    sim = build_simulation(run_scene_for(scene, kind, collisions, overrides), scratch,
+                           state=fresh_state(template))
+    gc.collect()
+    start = time.perf_counter()
+    sim.run()
+    wall = time.perf_counter() - start
+    out = (wall, sim.wall_seconds, sim.engine.collisions, sim.engine.counters().get("steps", 0))
+    del sim
+    gc.collect()
+    return out
+
+
 # --------------------------------------------------------------------------- sections
 def throughput_points(plan: Plan) -> list[tuple[str, int, float, str]]:
     """(engine, N, phi, grid), the two engines of one gas next to each other."""
@@ -324,27 +363,57 @@ def run_throughput(plan: Plan, report: "Report") -> None:
 
     report.data["throughput"]["gas"] = ("elastic rough, e = 1, beta = 1, k = 0.4, T(0) = R(0) = 1 "
                                        "(spins on; energy conserved, so the gas stays homogeneous)")
+    scratch = report.out / "run_scratch"  # the run path's energy logs, removed at the end
     template, key, start = None, None, {}
-    for kind, n, phi, grid in throughput_points(plan):
-        scene = gas(n, phi, 1.0, 1.0)
-        if key != (n, phi):  # both engines start from the same equilibrated spheres
-            template, key = None, None
+    try:
+        for kind, n, phi, grid in throughput_points(plan):
+            scene = gas(n, phi, 1.0, 1.0)
+            if key != (n, phi):  # both engines start from the same equilibrated spheres
+                template, key = None, None
+                gc.collect()
+                template, key = make_initial_state(scene), (n, phi)
+                start = equilibrate(scene, template)
+            eng = build_engine(kind, fresh_state(template), scene)
+            amount = work(plan, kind, n)
+            settings = {"grid": grid, "collisions_per_repeat": amount, "start": start}
+            if kind == "stepped":
+                settings |= {"rule": eng.resolution, "step_fraction": eng.step_fraction}
+            m = Measurement("throughput", kind, scene.system.n, phi, label=f"{kind} N={n} phi={phi:g}",
+                            settings=settings)
+            path = Measurement("throughput", kind, scene.system.n, phi, label=f"{kind} N={n} phi={phi:g}",
+                               path="run", settings=dict(settings))
+            run = TimedRun(scene, eng)
+            warm_up(run, plan)
+            for _ in range(plan.repeats if kind == "edmd" else plan.repeats_stepped):
+                wall, coll, steps = run.advance(amount)
+                m.wall_seconds.append(wall)
+                m.collisions.append(coll)
+                m.steps.append(steps)
+                m.observations.append(0)
+                if plan.run_path:
+                    wall, engine_seconds, coll, steps = time_run_path(template, scene, kind, amount,
+                                                                      scratch / f"{kind}_{n}")
+                    path.wall_seconds.append(wall)
+                    path.engine_seconds.append(engine_seconds)
+                    path.collisions.append(coll)
+                    path.steps.append(steps)
+                    path.observations.append(0)
+            m.settings["counters"] = run.engine.counters()
+            report.add(m)
+            line = f"throughput {m.label:28s} {m.rate()['median'] / 1e6:8.4f} M collisions/s"
+            if kind == "stepped":
+                line += f", {m.particle_steps()['median'] / 1e6:8.3f} M particle-steps/s"
+            if plan.run_path:
+                path.settings["run_over_bare"] = paired_ratio(path.to_json(), m.to_json())
+                report.add(path)
+                line += (f"; through granular run {path.rate()['median'] / 1e6:8.4f} "
+                         f"(x{path.settings['run_over_bare']['median']:.3f})")
+            report.say(line)
+            report.write()
+            del run, eng
             gc.collect()
-            template, key = make_initial_state(scene), (n, phi)
-            start = equilibrate(scene, template)
-        eng = build_engine(kind, fresh_state(template), scene)
-        settings = {"grid": grid, "collisions_per_repeat": work(plan, kind, n), "start": start}
-        if kind == "stepped":
-            settings |= {"rule": eng.resolution, "step_fraction": eng.step_fraction}
-        m = Measurement("throughput", kind, scene.system.n, phi, label=f"{kind} N={n} phi={phi:g}",
-                        settings=settings)
-        run = TimedRun(scene, eng)
-        time_repeats([(run, m)], plan.repeats if kind == "edmd" else plan.repeats_stepped, plan, report)
-        report.say(f"throughput {m.label:28s} {m.rate()['median'] / 1e6:8.4f} M collisions/s"
-                   + (f", {m.particle_steps()['median'] / 1e6:8.3f} M particle-steps/s" if kind == "stepped" else ""))
-        report.write()
-        del run, eng
-        gc.collect()
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def feature_variants(plan: Plan) -> list[tuple[str, str, str, Scene, dict]]:
@@ -457,21 +526,24 @@ def throughput_figure(measurements: list[dict], mc: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
-    series = (("edmd", "collisions_per_second", "edmd: collisions/s", "C0", "o-"),
-              ("stepped", "collisions_per_second", "stepped (exact): collisions/s", "C1", "s-"),
-              ("stepped", "particle_steps_per_second", "stepped (exact): particle-steps/s", "C1", "s--"))
+    series = (("edmd", "bare", "collisions_per_second", "edmd: collisions/s", "C0", "o-"),
+              ("edmd", "run", "collisions_per_second", "edmd through granular run", "C0", "o:"),
+              ("stepped", "bare", "collisions_per_second", "stepped (exact): collisions/s", "C1", "s-"),
+              ("stepped", "run", "collisions_per_second", "stepped through granular run", "C1", "s:"),
+              ("stepped", "bare", "particle_steps_per_second", "stepped (exact): particle-steps/s", "C1", "s--"))
     for ax, grid, xkey, xlabel in ((axes[0], "n", "n", "N (spheres)"),
                                    (axes[1], "phi", "packing_fraction", "packing fraction phi")):
         rows = [m for m in measurements if m["settings"]["grid"] == grid]
-        for engine, key, label, colour, style in series:
-            pts = sorted((m[xkey], m[key]) for m in rows if m["engine"] == engine and key in m)
+        for engine, route, key, label, colour, style in series:
+            pts = sorted((m[xkey], m[key]) for m in rows
+                         if m["engine"] == engine and m.get("path", "bare") == route and key in m)
             if not pts:
                 continue
             x = np.array([p[0] for p in pts], dtype=float)
             med = np.array([p[1]["median"] for p in pts])
             err = np.array([[p[1]["median"] - p[1]["min"] for p in pts], [p[1]["max"] - p[1]["median"] for p in pts]])
             ax.errorbar(x, med, yerr=err, fmt=style, color=colour, label=label, capsize=3, ms=5,
-                        mfc="white" if "particle" in key else colour)
+                        mfc="white" if "particle" in key or route == "run" else colour)
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("per second (median, min-max over repeats)")
@@ -509,8 +581,10 @@ class Report:
             "machine": machine(),
             "plan": dataclasses.asdict(plan),
             "timing": "after JIT warm-up; median over repeats of engine.advance (and the observers' "
-                      "scheduled work); the initial state is made, and equilibrated with edmd until its "
-                      "collision rate is within 5 % of Enskog's, outside the timings",
+                      "scheduled work), and for throughput also of Simulation.run as granular run builds it "
+                      "(default energy log), bare and run repeats alternating; the initial state is made, and "
+                      "equilibrated with edmd until its collision rate is within 5 % of Enskog's, outside the "
+                      "timings",
         }
         for s in sections:
             self.data[s] = {"measurements": []}
@@ -576,23 +650,33 @@ def markdown(data: dict) -> str:
     if "throughput" in data:
         ms = data["throughput"]["measurements"]
         lines += ["## Throughput", "", f"Gas: {data['throughput'].get('gas', '')}. `stepped`: rule exact, "
-                  "step 0.15 mean free times, automatic skin. Particle-steps = steps x N.", ""]
+                  "step 0.15 mean free times, automatic skin. Particle-steps = steps x N. *bare*: "
+                  "`engine.advance` over the collisions of a repeat; *granular run*: the path a user runs "
+                  "(`Simulation.run` from `run.build_simulation`, default energy log, timed as a whole), "
+                  "from the same start; *run / bare*: the median over repeats of the paired ratio.", ""]
+        runs = {(m["engine"], m["n"], m["packing_fraction"], m["settings"]["grid"]): m
+                for m in ms if m.get("path") == "run"}
         for grid, title in (("n", "against N"), ("phi", "against phi")):
-            rows = sorted((m for m in ms if m["settings"]["grid"] == grid),
+            rows = sorted((m for m in ms if m["settings"]["grid"] == grid and m.get("path", "bare") == "bare"),
                           key=lambda m: (m["engine"], m["n"], m["packing_fraction"]))
             if not rows:
                 continue
             lines += [f"### {title}", "",
-                      "| engine | N | phi | M collisions/s | M particle-steps/s | collisions per repeat | repeats "
-                      "| start: rate / Enskog |",
-                      "|---|---|---|---|---|---|---|---|"]
+                      "| engine | N | phi | bare: M collisions/s | granular run: M collisions/s | run / bare "
+                      "| bare: M particle-steps/s | collisions per repeat | repeats | start: rate / Enskog |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
             for m in rows:
                 ps = m.get("particle_steps_per_second")
                 st = m["settings"].get("start") or {}
                 start = (f"{st['collision_rate_over_enskog']:.3f} after {st['collisions_per_particle']:.0f}"
                          + ("" if st["equilibrated"] else " (not equilibrated)")) if st else "-"
+                r = runs.get((m["engine"], m["n"], m["packing_fraction"], grid))
+                through = _pm(r["collisions_per_second"]) if r else "-"
+                ratio = (f"{r['settings']['run_over_bare']['median']:.3f} "
+                         f"({r['settings']['run_over_bare']['min']:.3f}-{r['settings']['run_over_bare']['max']:.3f})"
+                         if r else "-")
                 lines.append(f"| {m['engine']} | {m['n']} | {m['packing_fraction']:g} | "
-                             f"{_pm(m['collisions_per_second'])} | {_pm(ps) if ps else '-'} | "
+                             f"{_pm(m['collisions_per_second'])} | {through} | {ratio} | {_pm(ps) if ps else '-'} | "
                              f"{m['settings']['collisions_per_repeat']} | {m['repeats']} | {start} |")
             lines.append("")
     if "features" in data:

@@ -106,6 +106,10 @@ def log_trigger(scene: Scene) -> AnyOf:
                   EveryCollisions(lg.every_collisions_per_particle)))
 
 
+# seconds of wall time an energy-log point may wait before it is written (observers/energy_log.py)
+LOG_WRITE_INTERVAL = 0.25
+
+
 def state_from_checkpoint(ck: Checkpoint, scene: Scene):
     """A state shaped as the checkpoint's (its values are put back by Engine.restore_state)."""
     from .state import State
@@ -146,20 +150,22 @@ def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> lis
 
 
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
-                     resume: Checkpoint | None = None):
+                     resume: Checkpoint | None = None, state=None):
     """State, engine and observers for a scene (Taichi must be initialised), with checkpoints
     into ``out_dir``; ``resume`` takes up a checkpoint of the same scene instead of a fresh start
-    (the outputs in ``out_dir`` are then appended to, cut back to the checkpoint first)."""
+    (the outputs in ``out_dir`` are then appended to, cut back to the checkpoint first);
+    ``state``, if given, replaces the scene's initial state (the benchmarks start from an
+    equilibrated one)."""
     from .engines import make_engine
     from .initial import make_initial_state, melt_collisions
     from .observers.progress import Progress
     from .simulation import CheckpointSchedule, Simulation
 
     orientation = bool(scene.render is not None and scene.render.orientation_marker)
-    if resume is None:
-        state = make_initial_state(scene, orientation=orientation)
-    else:
+    if resume is not None:
         state = state_from_checkpoint(resume, scene)
+    elif state is None:
+        state = make_initial_state(scene, orientation=orientation)
     engine = make_engine(scene.engine.kind, state, scene)
     observers = []
     again = resume is not None
@@ -170,7 +176,7 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
                  "machine": platform.machine(), "processor": platform.processor() or "unknown",
                  "melt_collisions_per_particle": melt_collisions(scene)}
         observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra,
-                                   resume=again))
+                                   resume=again, write_interval=LOG_WRITE_INTERVAL))
         if scene.snapshots is not None:
             observers.extend(snapshot_observers(scene, out_dir, resume=again))
         if scene.render is not None:

@@ -43,8 +43,10 @@ from .scene import Scene
 from .state import State
 from .triggers import EveryCollisions, restore_trigger, trigger_state
 
-# at most this many observation times are handed to the engine at once (the last becomes a stop)
-MAX_READINGS = 256
+# at most this many observation times are handed to the engine at once (the last becomes a stop):
+# working out each costs about 10 us of Python, and a pass rarely uses more than a few before
+# its stop in collisions, while a stop at a time costs an engine little
+MAX_READINGS = 32
 
 
 class Interrupted(Exception):

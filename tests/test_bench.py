@@ -33,6 +33,12 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
 
     through = saved["throughput"]["measurements"]
     assert {(m["engine"], m["settings"]["grid"]) for m in through} == {("edmd", "n"), ("stepped", "n"), ("edmd", "phi")}
+    # every point timed bare and through the path of `granular run`, with their paired ratio
+    assert sorted(m["path"] for m in through) == ["bare"] * 3 + ["run"] * 3
+    for m in through:
+        if m["path"] == "run":
+            assert positive(m["settings"]["run_over_bare"]) and len(m["engine_seconds"]) == 1
+            assert 0 < m["engine_seconds"][0] <= m["wall_seconds"][0]
     for m in through:
         assert m["repeats"] == 1 and positive(m["collisions_per_second"])
         assert ("particle_steps_per_second" in m) == (m["engine"] == "stepped")
@@ -52,6 +58,7 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
 
     report = (tmp_path / "bench.md").read_text()
     assert "## Throughput" in report and "## Cost of the optional features" in report
+    assert "| granular run: M collisions/s | run / bare |" in report
     assert "| rendering | edmd |" in report
     assert (tmp_path / "throughput.png").stat().st_size > 10_000
 

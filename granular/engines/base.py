@@ -24,7 +24,6 @@ from ..state import State
 
 
 PLAIN = (bool, int, float, str, type(None))
-BYTES = {ti.f64: 8, ti.f32: 4, ti.i64: 8, ti.i32: 4}
 TI_DTYPES = {np.dtype(np.float64): ti.f64, np.dtype(np.float32): ti.f32,
              np.dtype(np.int32): ti.i32, np.dtype(np.int64): ti.i64}
 
@@ -66,6 +65,16 @@ def new_ndarray(values: np.ndarray, vector: int) -> Ndarray:
         a = ti.ndarray(dtype, shape=values.shape)
     a.from_numpy(np.ascontiguousarray(values))
     return a
+
+
+def owned_arrays(owner) -> list[Ndarray]:
+    """The Taichi arrays among ``owner``'s attributes (and in its dicts of them)."""
+    return [a for x in vars(owner).values() for a in (x.values() if isinstance(x, dict) else (x,))
+            if isinstance(a, Ndarray)]
+
+
+def array_bytes(arrays) -> int:
+    return sum(a._get_nelement() * a._get_element_size() for a in arrays)
 
 
 def array_parts(owner, skip: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, int], dict]:
@@ -289,6 +298,15 @@ class Engine(abc.ABC):
     # such attributes.
     checkpoint_skip: tuple[str, ...] = ("state",)
 
+    def memory_bytes(self) -> dict[str, int]:
+        """Bytes of the Taichi arrays of the engine (scratch space included), of its state, and
+        their total (each array once)."""
+        state = owned_arrays(self.state)
+        shared = {id(a) for a in state}
+        engine = [a for a in owned_arrays(self) if id(a) not in shared]
+        sizes = {"engine": array_bytes(engine), "state": array_bytes(state)}
+        return dict(sizes, total=sizes["engine"] + sizes["state"])
+
     def checkpoint_state(self) -> tuple[dict[str, np.ndarray], dict[str, int], dict]:
         """What the engine's future depends on, read without changing anything: (arrays, their
         vector widths, plain values), the state's under ``state.`` (see :func:`array_parts`)."""
@@ -308,18 +326,6 @@ class Engine(abc.ABC):
         restore_parts(self.state, theirs, {k[len("state."):]: w for k, w in widths.items()
                                            if k.startswith("state.")}, s_values)
         restore_parts(self, mine, widths, values)
-
-    def memory_bytes(self) -> int:
-        """Bytes of every Taichi array the engine and its state hold (each array once)."""
-        seen, total = set(), 0
-        for owner in (self, self.state):
-            for x in vars(owner).values():
-                for a in (x.values() if isinstance(x, dict) else (x,)):
-                    if isinstance(a, Ndarray) and id(a) not in seen:
-                        seen.add(id(a))
-                        width = getattr(a, "n", 1) * getattr(a, "m", 1)
-                        total += int(np.prod(a.shape)) * width * BYTES[a.dtype]
-        return total
 
     # -- shared --------------------------------------------------------------------
     @property
@@ -356,12 +362,10 @@ class Engine(abc.ABC):
     def observables(self) -> dict:
         """Physical observables of the synchronised state (names as in the log); with
         ``observe_cumulants`` also the four cumulants of :mod:`granular.cumulants`."""
-        if not self.observe_cumulants:
-            return self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
-        s = self.moment_sums(central=True)
-        out = self.observables_of(s[:M_SPIN], self.time, self.collisions, self.energy_lost)
-        # dimensionless: the velocity scale drops out
-        out.update(cumulants.from_moments(self.state.n, *s[M_CENTRAL:M_CENTRAL + 6]))
+        out = self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
+        if self.observe_cumulants:  # dimensionless: the velocity scale drops out
+            s = self.moment_sums(central=True)
+            out.update(cumulants.from_moments(self.state.n, *s[M_CENTRAL:M_CENTRAL + 6]))
         return out
 
     def observables_of(self, s: np.ndarray, time: float, collisions: int, energy_lost: float) -> dict:

@@ -13,14 +13,18 @@ one ``time`` dataset shared by every series, as hard links)::
     /observables/engine/<counter>/{step, time, value}   each numeric engine counter
 
 Every value is f64. A series first seen late (an engine counter) is NaN before it; one missing
-at a point is NaN there. The file is flushed after each point, so a killed run keeps every
-point logged before the kill (see :mod:`.h5md`).
+at a point is NaN there. Points are written and the file flushed at once (``write_interval =
+0``) or, to spare a run the dozen small writes of each point, together, at the first point
+taken ``write_interval`` seconds of wall time or more after the last write; a checkpoint and
+``close`` (also after an error) write what is left. A killed run keeps every point written
+before the kill (see :mod:`.h5md`); a resumed one goes on from its checkpoint anyway.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import time as wallclock
 from time import sleep
 from pathlib import Path
 
@@ -73,14 +77,17 @@ class EnergyLog(Observer):
 
     ``path`` is a file to create (with ``/h5md`` and ``/parameters``) or an open, shared
     :class:`H5MDFile` (whose ``/parameters`` are already written; ``extra_parameters`` are then
-    added to it)."""
+    added to it). ``write_interval``: seconds of wall time a point may wait in memory before it
+    is written (0: written and flushed at once; see the module docstring)."""
 
     needs_state = False  # velocities and spins only
 
     def __init__(self, path: Path | H5MDFile, scene, trigger: Trigger,
-                 extra_parameters: dict | None = None, resume: bool = False):
+                 extra_parameters: dict | None = None, resume: bool = False,
+                 write_interval: float = 0.0):
         self.scene = scene
         self.trigger = trigger
+        self.write_interval = write_interval
         # resume: the file of the run being resumed, cut back to the checkpoint by restore()
         self.h5: H5MDFile | None = (H5MDFile(path, resume=True).acquire() if resume
                                     else _open(path, scene, extra_parameters))
@@ -89,6 +96,8 @@ class EnergyLog(Observer):
         self.series: dict[str, TimeSeries] = {}
         self.points = 0
         self._rollback: int | None = None  # rows to cut back to at close, after a failed write
+        self._pending: list[tuple[int, float, dict[str, np.ndarray]]] = []
+        self._written_at = wallclock.monotonic()
 
     def _series(self, name: str, shape: tuple[int, ...]) -> TimeSeries:
         ts = self.series.get(name)
@@ -104,40 +113,59 @@ class EnergyLog(Observer):
     def observe(self, sim) -> None:
         if self.h5 is None or self.h5.closed:
             raise ValueError(f"energy log {self.path} is closed")
-        step, time, values = log_row(sim)
-        rows = len(self.clock) if self.clock is not None else 0
+        self._pending.append(log_row(sim))
+        self.points += 1
+        if wallclock.monotonic() - self._written_at >= self.write_interval:
+            self.write()
+
+    def write(self) -> None:
+        """Write the points taken since the last write, one block per series, and flush."""
+        rows, self._pending = self._pending, []
+        self._written_at = wallclock.monotonic()
+        if not rows:
+            return
+        before = len(self.clock) if self.clock is not None else 0
         try:
-            for name, value in values.items():  # create new series before the clock moves on
-                self._series(name, value.shape)
-            self.clock.append(step, time)
+            for _, _, values in rows:  # create new series before the clock moves on
+                for name, value in values.items():
+                    self._series(name, value.shape)
+            self.clock.extend([r[0] for r in rows], [r[1] for r in rows])
             for name, ts in self.series.items():
-                if name in values:
-                    ts.append_value(values[name])
-                else:
-                    ts.append_value(math.nan)
+                block = np.full((len(rows), *ts.shape), math.nan)
+                for k, (_, _, values) in enumerate(rows):
+                    if name in values:
+                        block[k] = values[name]
+                ts.extend_values(block)
             self.h5.flush()
         except BaseException:
-            self._rollback = rows  # a row half written (a full disk): close() cuts it
+            self._rollback = before  # rows half written (a full disk): close() cuts them
             raise
-        self.points += 1
 
     def close(self) -> None:
-        h5, self.h5 = self.h5, None
-        if h5 is not None:
+        h5 = self.h5
+        if h5 is None:
+            return
+        try:
+            if not h5.closed and self._rollback is None:
+                self.write()
+        finally:
+            self.h5 = None
             try:
-                if self._rollback is not None and "observables" in h5.file:
+                if self._rollback is not None and not h5.closed and "observables" in h5.file:
                     truncate_series(h5.file["observables"], self._rollback)
             finally:
                 h5.release()
 
     def checkpoint(self) -> dict:
         if self.h5 is not None:  # (a closed file is complete on disk)
+            self.write()
             self.h5.sync()
         return {**super().checkpoint(), "rows": self.points}
 
     def restore(self, state: dict) -> None:
         """The trigger back, the rows written after the checkpoint cut, every series attached."""
         super().restore(state)
+        self._pending = []
         group = self.h5.file.get("observables")
         if group is not None:
             truncate_series(group, state["rows"])

@@ -209,6 +209,20 @@ def _value_chunks(shape: tuple[int, ...], per_frame: bool = False) -> tuple[int,
     return (rows, *shape)
 
 
+def _append_rows(ds: h5py.Dataset, row: int, block: np.ndarray) -> None:
+    """Write ``block`` (shape (m, *row shape), the dataset's type) as rows ``row`` to
+    ``row + m - 1`` of ``ds``, which has ``row`` rows before.
+
+    Through h5py's low-level interface: its high-level ``resize`` and slice assignment add
+    Python-side shape and selection work to each call, which a log of a dozen series pays at
+    every write."""
+    block = np.ascontiguousarray(block)
+    ds.id.set_extent((row + block.shape[0], *block.shape[1:]))
+    file_space = ds.id.get_space()
+    file_space.select_hyperslab((row, *(0 for _ in block.shape[1:])), block.shape)
+    ds.id.write(h5py.h5s.create_simple(block.shape), file_space, block)
+
+
 class Clock:
     """The ``step`` and ``time`` datasets shared (hard-linked) by a set of time series
     (``attach`` takes those already in ``parent``)."""
@@ -223,13 +237,16 @@ class Clock:
                                           chunks=(_CHUNK_ROWS,))
 
     def __len__(self) -> int:
-        return self.step.shape[0]
+        return self.step.id.shape[0]  # (the file's, also after truncate_series)
 
     def append(self, step: int, time: float) -> None:
-        k = len(self)
-        for ds, v in ((self.step, step), (self.time, time)):
-            ds.resize((k + 1,))
-            ds[k] = v
+        self.extend([step], [time])
+
+    def extend(self, steps: Sequence[int], times: Sequence[float]) -> None:
+        """Append several rows at once."""
+        rows = len(self)
+        _append_rows(self.step, rows, np.asarray(steps, dtype=np.int64))
+        _append_rows(self.time, rows, np.asarray(times, dtype=np.float64))
 
 
 class TimeSeries:
@@ -260,13 +277,19 @@ class TimeSeries:
             chunks=_value_chunks(self.shape, per_frame), fillvalue=fill)
 
     def __len__(self) -> int:
-        return self.value.shape[0]
+        return self.value.id.shape[0]
 
     def append_value(self, value) -> None:
         """Write the value of the clock's last row (after :meth:`Clock.append`)."""
-        rows = len(self.clock)
-        self.value.resize((rows, *self.shape))
-        self.value[rows - 1] = value
+        self.extend_values(np.asarray(value, dtype=self.value.dtype).reshape(1, *self.shape))
+
+    def extend_values(self, block: np.ndarray) -> None:
+        """Write the values (shape (m, *shape)) of the clock's last m rows (after
+        :meth:`Clock.extend`); rows the clock gained before them keep the fill value."""
+        first = len(self.clock) - block.shape[0]
+        if first > len(self):
+            self.value.resize((first, *self.shape))
+        _append_rows(self.value, first, block)
 
     def append(self, step: int, time: float, value) -> None:
         """Append one row to a series that owns its clock."""
