@@ -41,6 +41,8 @@ def main() -> None:
     init_taichi("cpu")
     print(json.dumps({"machine": describe(), "version": __version__}))
     for kind in args.engines:
+        if args.out is not None:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
         folder = Path(tempfile.mkdtemp(prefix="ckpt-", dir=args.out))
         scene = load_scene_text(scene_text(args.n, args.phi, 1.0, 1.0, until="until_collisions_per_particle = 1.0"),
                                 "checkpoint_cost", [f"engine.kind={kind}"])

@@ -1,0 +1,68 @@
+"""Collisions per second of one engine through the path of `granular run`, for a given gas.
+
+    python bench/run_path_rate.py [--engine edmd] [--n 32000] [--phi 0.1 0.3] [--e 1] [--beta -1]
+        [--cpp 25] [--repeats 2] [--sparse-log]
+
+For each packing fraction: the gas made and equilibrated (not timed), one warm-up run of one
+collision per particle (the kernels loaded), then ``repeats`` runs of ``cpp`` collisions per
+particle, each a Simulation as `granular run` builds it (energy log with the scene's default
+schedule, or the sparse one with ``--sparse-log``; the checkpoint at the end) from a copy of
+the same start, timed over ``Simulation.run`` as a whole. Prints one JSON line per run, with
+the machine and the load. This is the figure to set beside another program's rate (for
+example Smallenburg's EDMD on the same elastic smooth gas, timed from its fifth collision per
+particle on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from granular.bench import SPARSE_LOG, equilibrate, fresh_state, gas, time_run_path  # noqa: E402
+from granular.initial import make_initial_state  # noqa: E402
+from granular.machine import describe  # noqa: E402
+from granular.run import init_taichi  # noqa: E402
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--engine", default="edmd", choices=["edmd", "stepped"])
+    p.add_argument("--n", type=int, default=32_000)
+    p.add_argument("--phi", type=float, nargs="+", default=[0.1, 0.3])
+    p.add_argument("--e", type=float, default=1.0)
+    p.add_argument("--beta", type=float, default=-1.0)
+    p.add_argument("--cpp", type=float, default=25.0, help="collisions per particle per timed run")
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--sparse-log", action="store_true")
+    args = p.parse_args()
+    init_taichi("cpu")
+    overrides = SPARSE_LOG if args.sparse_log else ()
+    scratch = Path(tempfile.mkdtemp(prefix="granular-rate-"))
+    try:
+        for phi in args.phi:
+            scene = gas(args.n, phi, args.e, args.beta)
+            template = make_initial_state(scene)
+            start = equilibrate(scene, template)
+            time_run_path(template, scene, args.engine, args.n // 2, scratch / "warm", overrides)
+            for k in range(args.repeats):
+                collisions = round(args.cpp * args.n / 2)
+                wall, engine_s, done, _ = time_run_path(template, scene, args.engine, collisions,
+                                                        scratch / f"run{k}", overrides)
+                print(json.dumps({"engine": args.engine, "path": "granular run", "n": args.n, "phi": phi,
+                                  "e": args.e, "beta": args.beta, "log": "sparse" if args.sparse_log else "default",
+                                  "collisions": done, "wall_seconds": wall, "collisions_per_second": done / wall,
+                                  "engine_only_per_second": done / engine_s, "start": start,
+                                  "load": os.getloadavg()[0], "machine": describe()}), flush=True)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
