@@ -19,7 +19,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from taichi.lang._ndarray import Ndarray  # noqa: E402
 
 from granular.engines import make_engine  # noqa: E402
 from granular.initial import make_initial_state  # noqa: E402
@@ -31,12 +30,6 @@ CASES = [  # (label, phi, e, beta)
     ("elastic rough e=1 beta=1", 0.1, 1.0, 1.0),
     ("rough inelastic e=0.9 beta=0", 0.1, 0.9, 0.0),
 ]
-
-
-def array_bytes(*owners) -> int:
-    """Bytes of every Taichi ndarray among the owners' attributes (read back once to count)."""
-    return sum(value.to_numpy().nbytes for owner in owners for value in vars(owner).values()
-               if isinstance(value, Ndarray))
 
 
 def main() -> None:
@@ -66,7 +59,7 @@ def main() -> None:
                    min=min(rates), max=max(rates), per_cpu_second=statistics.median(per_cpu),
                    cpu_share=statistics.median(shares), load_average=os.getloadavg()[0],
                    acceptance=eng.counters()["acceptance"],
-                   bytes_per_particle=array_bytes(eng, eng.state) / args.n)
+                   bytes_per_particle=eng.memory_bytes()["total"] / args.n)
         rows.append(row)
         print(f"{label:30s} N={args.n} ({eng.cells} cells): {row['median'] / 1e6:.3f} M collisions/s "
               f"(min {row['min'] / 1e6:.3f}, max {row['max'] / 1e6:.3f}); {row['per_cpu_second'] / 1e6:.3f} M per "

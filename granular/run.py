@@ -23,7 +23,7 @@ from pathlib import Path
 
 from . import __version__, theory
 from .checkpoint import Checkpoint, CheckpointError, load_latest
-from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, run_outputs, write_fault,
+from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, write_fault,
                       write_text_safely)
 from .scene import Scene, SceneError, load_scene_text
 from .triggers import AnyOf, EveryCollisions, LogSpacedTime

@@ -4,7 +4,6 @@ checkpoints are refused and the fallback used; signals write a checkpoint and ex
 an output folder is never overwritten unasked (docs/checkpoints.md)."""
 
 import json
-import os
 import shutil
 import signal
 import subprocess

@@ -231,7 +231,7 @@ def test_a_bad_sweep_file_exits_2_with_one_line_and_writes_nothing(case, tmp_pat
         "plot field": (f'scene = "tiny.toml"\n[grid]\n{good}\n[plot]\ny = "ratoi"', "did you mean 'ratio'"),
         "plot axis": (f'scene = "tiny.toml"\n[grid]\n{good}\n[plot]\ny = "ratio"\nx = "system.sed"',
                       "plot.x = 'system.sed' is not a key of [grid]; did you mean 'system.seed'"),
-        "bad toml": (f'scene = "tiny.toml"\n[grid]\n"system.seed" = [1, 2', "is not valid TOML"),
+        "bad toml": ('scene = "tiny.toml"\n[grid]\n"system.seed" = [1, 2', "is not valid TOML"),
     }.get(case) or (f'scene = "tiny.toml"\n[grid]\n{BAD[case][0]}', BAD[case][1])
     path = tmp_path / "bad.toml"
     path.write_text(text + "\n")

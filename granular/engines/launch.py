@@ -95,12 +95,6 @@ class PlainKernel:
         names = [a.name for a in kernel._primal.arguments]
         self._slot = {name: k for k, name in enumerate(names)}
 
-    def _compile(self):
-        """The compiled kernel, looked up again at every launch: the reference the program hands
-        out does not outlive the compilation of other kernels."""
-        prog = self._prog
-        return prog.compile_kernel(prog.config(), prog.get_device_caps(), self._kernel)
-
     def __call__(self, **scalars):
         for name, value in scalars.items():
             self._args[self._slot[name]] = value
