@@ -326,6 +326,7 @@ class Engine(abc.ABC):
         restore_parts(self.state, theirs, {k[len("state."):]: w for k, w in widths.items()
                                            if k.startswith("state.")}, s_values)
         restore_parts(self, mine, widths, values)
+        self.__dict__.pop("_sums_kept", None)
 
     # -- shared --------------------------------------------------------------------
     @property
@@ -362,11 +363,29 @@ class Engine(abc.ABC):
     def observables(self) -> dict:
         """Physical observables of the synchronised state (names as in the log); with
         ``observe_cumulants`` also the four cumulants of :mod:`granular.cumulants`."""
-        out = self.observables_of(self.kinetic_sums(), self.time, self.collisions, self.energy_lost)
+        out = self.observables_of(self.sums_now(False), self.time, self.collisions, self.energy_lost)
         if self.observe_cumulants:  # dimensionless: the velocity scale drops out
-            s = self.moment_sums(central=True)
+            s = self.sums_now(True)
             out.update(cumulants.from_moments(self.state.n, *s[M_CENTRAL:M_CENTRAL + 6]))
         return out
+
+    def sums_now(self, central: bool) -> np.ndarray:
+        """:meth:`kinetic_sums` (``central`` False) or the 16 :meth:`moment_sums` with the central
+        ones, of the engine as it is, each taken once: velocities and spins change only at
+        collisions and rescales (the key), or when a checkpoint is restored (which drops what is
+        kept). An engine whose kinetic sums are the first six moment sums takes both in one pass.
+        Not for use while the engine is being made (its own arrays are not filled yet)."""
+        key = (self.collisions, self.state.velocity_scale, self._epoch)
+        kept = self.__dict__.get("_sums_kept")
+        if kept is None or kept[0] != key:
+            kept = self._sums_kept = (key, {})
+        sums = kept[1]
+        shared = type(self).kinetic_sums is Engine.kinetic_sums
+        if not central and shared and True in sums:
+            return sums[True][:M_SPIN]
+        if central not in sums:
+            sums[central] = self.moment_sums(central=True) if central else self.kinetic_sums()
+        return sums[central]
 
     def observables_of(self, s: np.ndarray, time: float, collisions: int, energy_lost: float) -> dict:
         """The observables but the cumulants from kinetic sums ``s`` (as :meth:`kinetic_sums`,
@@ -417,5 +436,6 @@ class Engine(abc.ABC):
 
     def needs_rescale(self) -> bool:
         """True when the internal temperature fell below reference / rescale_factor."""
-        t_internal = self.temperatures()[0] * self.state.velocity_scale ** 2
+        s = self.sums_now(False)
+        t_internal = s[0] / (3 * self.state.n)
         return t_internal < self.reference_temperature / self.rescale_factor
