@@ -93,6 +93,9 @@ def _guarded(job) -> int:
     except CollapseError as err:
         print(f"granular: run stopped: {err}", file=sys.stderr)
         return 1
+    except BlockingIOError as err:  # an output file held by another process (h5md.open_for_writing)
+        _error(str(err))
+        return 1
     except Interrupted as err:
         where = f"checkpoint written to {err.checkpoint}" if err.checkpoint else "no checkpoint (no output folder)"
         folder = f"; go on with `granular resume {err.checkpoint.parent}`" if err.checkpoint else ""

@@ -335,3 +335,31 @@ def test_a_real_run_read_back_by_mdanalysis_and_rendered(tmp_path):
     assert render.returncode == 0, render.stderr
     assert len(list((tmp_path / "frames").glob("snapshot_*.png"))) == len(steps)
     assert iio.get_reader(tmp_path / "frames" / "movie.mp4").count_frames() == len(steps)
+
+
+def test_a_writer_waits_for_a_readers_lock(tmp_path):
+    """A reader in another process holding HDF5's lock on a log (a live read: milliseconds)
+    keeps the writer out only while it holds it: open_for_writing waits, then opens."""
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    from granular.observers.h5md import open_for_writing
+
+    path = tmp_path / "log.h5"
+    with h5py.File(path, "w", libver=("v108", "v108")):
+        pass
+    reader = subprocess.Popen([sys.executable, "-c",
+                               f"import h5py, time\nf = h5py.File({str(path)!r}, 'r')\nprint('held', flush=True)\n"
+                               "time.sleep(1.0)\nf.close()"], stdout=subprocess.PIPE, text=True)
+    assert reader.stdout.readline().strip() == "held"
+    with pytest.raises(BlockingIOError):
+        h5py.File(path, "r+")  # what a resume did before
+    start = time.monotonic()
+    with open_for_writing(path, "r+") as f:
+        waited = time.monotonic() - start
+        f.attrs["ok"] = 1
+    reader.wait()
+    assert 0.2 < waited < 5.0

@@ -23,7 +23,9 @@ enabled.
 While a run writes, HDF5's file lock keeps other processes from opening the file in the usual
 way; :func:`open_for_reading` (used by the readers here) falls back to ``locking=False``, as
 does ``HDF5_USE_FILE_LOCKING=FALSE`` for other tools. Such a live read sees the last flushed
-point but may, rarely, catch a write half done; read again.
+point but may, rarely, catch a write half done; read again. The other way round, a reader's
+lock keeps a writer from opening the file: :func:`open_for_writing` waits for it a while
+(a live read such as the one above holds it for milliseconds), then says who to close.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import json
 import math
 import numbers
 import os
+import time as wallclock
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -135,10 +138,10 @@ class H5MDFile:
         self.path = Path(path)
         self._users = 0
         if resume:  # a file this program wrote, to be cut back and appended to
-            self.file: h5py.File | None = h5py.File(self.path, "r+", libver=LIBVER)
+            self.file: h5py.File | None = open_for_writing(self.path, "r+")
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(self.path, "w", libver=LIBVER)
+        self.file = open_for_writing(self.path, "w")
         try:
             write_h5md_header(self.file, author)
             if scene is not None:
@@ -312,6 +315,24 @@ def series_rows(group: h5py.Group) -> int:
     """The number of complete rows of the time series below ``group`` (0 if there are none)."""
     lengths = [min(s[k].shape[0] for k in ("step", "time", "value")) for _, s in iter_series(group)]
     return min(lengths) if lengths else 0
+
+
+# how long a writer waits for another process's lock on its file to go (seconds)
+LOCK_WAIT = 10.0
+
+
+def open_for_writing(path: Path | str, mode: str) -> h5py.File:
+    """Open ``path`` to write (``mode`` "r+" or "w", the format of this module), waiting up to
+    LOCK_WAIT seconds while another process holds HDF5's lock on it (a reader)."""
+    deadline = wallclock.monotonic() + LOCK_WAIT
+    while True:
+        try:
+            return h5py.File(path, mode, libver=LIBVER)
+        except BlockingIOError:
+            if wallclock.monotonic() > deadline:
+                raise BlockingIOError(f"{path} is held open by another process (a reader of the "
+                                      "file?); close it and try again") from None
+            wallclock.sleep(0.02)
 
 
 def open_for_reading(path: Path | str) -> h5py.File:

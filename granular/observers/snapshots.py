@@ -24,7 +24,8 @@ import numpy as np
 
 from ..triggers import Trigger
 from .base import Observer
-from .h5md import H5MDFile, TimeSeries, _STR, open_for_reading, read_series, series_rows, truncate_series
+from .h5md import (H5MDFile, TimeSeries, _STR, open_for_reading, open_for_writing, read_series, series_rows,
+                   truncate_series)
 
 GROUP = "all"
 
@@ -78,7 +79,7 @@ def cut_unreadable_frames(path: Path) -> None:
     """Cut the last frames of a closed snapshot file that do not read back whole. A write that
     failed on a full disk can take along the chunk index of a frame flushed before it (HDF5
     rewrites the index), which then reads as its fill value, NaN, once the file is reopened."""
-    with h5py.File(path, "r+") as f:
+    with open_for_writing(path, "r+") as f:
         group = f[f"particles/{GROUP}"]
         values = [group[name]["value"] for name in ("position", "velocity", "angular_velocity") if name in group]
         rows = series_rows(group)
