@@ -30,13 +30,14 @@ def rate_jobs(quick: bool) -> list[Job]:
     n, seeds = (1000, 6) if quick else (4000, 10)
     grid_e, grid_beta = ((0.5, 0.9), (-0.5, 0.5)) if quick else (RATE_GRID_E, RATE_GRID_BETA)
     out = []
-    for e in grid_e:
-        for beta in grid_beta:
-            for seed in range(1, seeds + 1):
-                text = scene_text(n, RATE_PHI, e, beta, seed=seed,
-                                  until=f"until_collisions_per_particle = {RATE_SPAN}")
-                out.append(Job("initial_rates", f"e={e:g} beta={beta:g}", seed, text, every_collisions=RATE_EVERY,
-                               params={"e": e, "beta": beta, "n": n, "phi": RATE_PHI}))
+    # each point its own starts: in MD the first collisions (which pairs, and when) are set by
+    # the start, so points sharing starts share their errors, and the z below would not be
+    # independent (seeds 1 to 10 for all nine points put every dR/ds 2 to 3 sigma low)
+    for point, (e, beta) in enumerate((e, beta) for e in grid_e for beta in grid_beta):
+        for seed in range(1 + point * seeds, 1 + (point + 1) * seeds):
+            text = scene_text(n, RATE_PHI, e, beta, seed=seed, until=f"until_collisions_per_particle = {RATE_SPAN}")
+            out.append(Job("initial_rates", f"e={e:g} beta={beta:g}", seed, text, every_collisions=RATE_EVERY,
+                           params={"e": e, "beta": beta, "n": n, "phi": RATE_PHI}))
     return out
 
 
@@ -94,7 +95,7 @@ def rate_report(results: list[dict], planned: int, out: Path) -> tuple[str, str]
                     f"{z[0]:+.1f}, {z[1]:+.1f} |")
     n, seeds = runs[0]["job"]["params"]["n"], len(runs)
     z_abs = np.abs(np.array(z_all, dtype=float))
-    lines += [f"N = {n} at phi = {RATE_PHI}, k = 0.4, T(0) = R(0) = 1, {seeds} seeds per point; the slope at "
+    lines += [f"N = {n} at phi = {RATE_PHI}, k = 0.4, T(0) = R(0) = 1, {seeds} seeds per point, each point its own; the slope at "
               f"s = 0, fitted over the first {RATE_SPAN} collisions per particle (recorded every "
               f"{RATE_EVERY}; the small curvature over that span taken from the theory), in collisions per particle s (free of g(a)) and in time t (with the "
               "Carnahan-Starling g(a)). Theory: d(T, R)/ds = (4/3) (-A + B, B - C) and docs/model.md, initial rates.", "",
