@@ -622,7 +622,8 @@ class EventDrivenEngine(Engine):
                 if math.isfinite(t_stop):
                     self._now = max(self._now, t_stop)  # never back in time
                 break
-        self._write_box()
+        if self._now != float(out[1]):  # the box holds the kernel's own time otherwise
+            self._write_box()
         self._synced = False
         if self.needs_rescale():
             self._rescale()
