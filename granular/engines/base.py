@@ -346,12 +346,7 @@ class Engine(abc.ABC):
         """(velocity, spin, velocity slot, spin slot, spin order) for :func:`moment_sums`: the
         arrays the engine advances (the state's by default), the slots -1 for arrays of vectors,
         the spin order None where sphere i's spin is spin[i]."""
-        velocity, spin = self._velocity_and_spin()
-        return velocity, spin, -1, -1, None
-
-    def _velocity_and_spin(self):
-        """The arrays the engine advances (the state's; stepped in f32 has working copies)."""
-        return self.state.velocity, self.state.spin
+        return self.state.velocity, self.state.spin, -1, -1, None
 
     def temperatures(self) -> tuple[float, float]:
         """Physical (T, R) = (<v^2>/3, I <w^2>/3) with I = k/4."""
@@ -373,15 +368,14 @@ class Engine(abc.ABC):
         """:meth:`kinetic_sums` (``central`` False) or the 16 :meth:`moment_sums` with the central
         ones, of the engine as it is, each taken once: velocities and spins change only at
         collisions and rescales (the key), or when a checkpoint is restored (which drops what is
-        kept). An engine whose kinetic sums are the first six moment sums takes both in one pass.
-        Not for use while the engine is being made (its own arrays are not filled yet)."""
+        kept); the kinetic sums are the first six moment sums, so both come from one pass. Not
+        for use while the engine is being made (its own arrays are not filled yet)."""
         key = (self.collisions, self.state.velocity_scale, self._epoch)
         kept = self.__dict__.get("_sums_kept")
         if kept is None or kept[0] != key:
             kept = self._sums_kept = (key, {})
         sums = kept[1]
-        shared = type(self).kinetic_sums is Engine.kinetic_sums
-        if not central and shared and True in sums:
+        if not central and True in sums:
             return sums[True][:M_SPIN]
         if central not in sums:
             sums[central] = self.moment_sums(central=True) if central else self.kinetic_sums()

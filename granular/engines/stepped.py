@@ -825,31 +825,6 @@ def exchange(to_state: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a,
 
 
 @ti.kernel
-def kinetic_sums(vel: vec3a, spin: vec3a, chunk: f64a) -> ti.types.vector(6, ti.f64):
-    """[sum v^2, sum w^2, sum v_x, sum v_y, sum v_z, non-finite count] in f64: each chunk summed
-    in order in parallel, then the chunks in order (module reduce): the same bits on any number
-    of threads."""
-    n = vel.shape[0]
-    nch = reduce.chunks_of(n)
-    per = (n + nch - 1) // nch
-    for c in range(nch):
-        s = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
-        for i in range(c * per, ti.min(n, (c + 1) * per)):
-            v = ti.cast(vel[i], ti.f64)
-            w = ti.cast(spin[i], ti.f64)  # a smooth gas's spins stay as they were, but count
-            s += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], ti.cast(non_finite(v, w), ti.f64)])
-        for a in ti.static(range(6)):
-            chunk[6 * c + a] = s[a]
-    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], dt=ti.f64)
-    ti.loop_config(serialize=True)
-    for _ in range(1):
-        for c in range(nch):
-            for a in ti.static(range(6)):
-                out[a] += chunk[6 * c + a]
-    return out
-
-
-@ti.kernel
 def identity(ids: i32a):
     for q in ids:
         ids[q] = q
@@ -997,7 +972,7 @@ class SteppedEngine(Engine):
         # the smallest squared distance of a listed pair at the last check (a list build or a
         # synchronisation), and at any check
         self.gap = arr(ti.f64, 2, INF)
-        self.chunk = arr(ti.f64, 6 * reduce.MAX_CHUNKS + 2)
+        self.chunk = arr(ti.f64, 2 * reduce.MAX_CHUNKS)  # the two largest speeds or displacements a chunk
         self.ichunk = arr(ti.i32, reduce.MAX_CHUNKS + 2)
         self.par = arr(ti.f64, PAR_SIZE)
         self.nn = arr(ti.i32, n)
@@ -1120,16 +1095,12 @@ class SteppedEngine(Engine):
         exchange(int(to_state), self.pos, self.vel, self.spin, self.clock, self.quat, self.ident,
                  st.position, st.velocity, st.spin, st.clock, quat, self.own_spin, self.orientation, self.real)
 
-    def _velocity_and_spin(self):
-        # the working copies (base.Engine.moment_sums); the state's while they are being made
-        return (self.vel, self.spin) if "vel" in self.__dict__ else super()._velocity_and_spin()
-
     def _moment_arrays(self):
-        # a smooth gas reads the state's spins, in the state's order: sphere k is ident[k]
-        velocity, spin, v_at, w_at, order = super()._moment_arrays()
-        if "vel" in self.__dict__ and not self.own_spin:
-            order = self.ident
-        return velocity, spin, v_at, w_at, order
+        """The working copies in slot order (the state's while they are being made); a smooth
+        gas reads the state's spins, in the state's order: slot k holds sphere ident[k]."""
+        if "vel" not in self.__dict__:
+            return super()._moment_arrays()
+        return self.vel, self.spin, -1, -1, None if self.own_spin else self.ident
 
     def _copy(self, forward: bool, ck: dict | None = None) -> None:
         """Live state into the checkpoint ``ck`` (the step's by default), or back."""
@@ -1239,13 +1210,6 @@ class SteppedEngine(Engine):
             self._rebuild(dt)
 
     # ------------------------------------------------------------------ observation
-    def kinetic_sums(self) -> np.ndarray:
-        """[sum v^2, sum w^2, P_x, P_y, P_z, non-finite] in internal units, of the working copies
-        (deterministic parallel sums, kinetic_sums); the state's while they are being made."""
-        if "chunk" not in self.__dict__:
-            return super().kinetic_sums()
-        return np.asarray(kinetic_sums(self.vel, self.spin, self.chunk))
-
     @property
     def energy_lost(self) -> float:
         return self._energy_lost
