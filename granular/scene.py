@@ -21,7 +21,7 @@ from typing import Any
 from . import theory
 from .lattice import lattice_cells
 from .render.settings import RenderSettings
-from .schema import SceneError, param, parse_section
+from .schema import SceneError, nearest_hint, param, parse_section
 
 __all__ = ["Scene", "SceneError", "load_scene", "load_scene_text", "find_scene", "shipped_scenes",
            "SCENES_DIR", "DEFAULT_SCENE", "parse_section", "param"]
@@ -255,9 +255,7 @@ def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) 
     known = (*SECTIONS, *OPTIONAL_SECTIONS, *TOP_LEVEL_KEYS)
     for key in data:
         if key not in known:
-            near = difflib.get_close_matches(key, known, n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else f"; valid sections: {', '.join(known)}"
-            raise SceneError(f"unknown section '{key}'{hint}")
+            raise SceneError(f"unknown section '{key}'{nearest_hint(key, known, 'valid sections')}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise SceneError("description must be a string")

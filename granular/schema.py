@@ -20,6 +20,16 @@ class SceneError(ValueError):
     """A scene (or a --set override) is malformed; the message names the field."""
 
 
+def nearest_hint(name: str, known, valid: str | None = None) -> str:
+    """The end of an error line about an unknown ``name``: "; did you mean 'x'?" with the
+    nearest of ``known``, else "; <valid>: a, b, ..." (nothing if ``valid`` is None)."""
+    known = list(known)
+    near = difflib.get_close_matches(name, known, n=1)
+    if near:
+        return f"; did you mean '{near[0]}'?"
+    return f"; {valid}: {', '.join(known)}" if valid is not None else ""
+
+
 def param(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
           lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
           doc: str = "") -> Any:
@@ -141,9 +151,7 @@ def parse_section(cls: type, table: dict, section: str) -> Any:
     hints = typing.get_type_hints(cls)
     for key in table:
         if key not in fields:
-            near = difflib.get_close_matches(key, fields, n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(fields)}"
-            raise SceneError(f"[{section}] unknown key '{key}'{hint}")
+            raise SceneError(f"[{section}] unknown key '{key}'{nearest_hint(key, fields, 'valid keys')}")
     values = {}
     for name, f in fields.items():
         where = f"{section}.{name}"

@@ -21,7 +21,6 @@ the first problem raises :class:`SweepError` with one line naming the field.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import itertools
 import json
@@ -33,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from ..scene import Scene, SceneError, find_scene, load_scene_text
-from ..schema import param, parse_section
+from ..schema import nearest_hint, param, parse_section
 from .table import plottable
 
 TOP_LEVEL_KEYS = ("scene", "description", "set", "grid", "plot")
@@ -192,9 +191,8 @@ def _plot(table: Any, axes: dict[str, tuple], where: str) -> PlotSettings | None
     for name in ("x", "over"):
         value = getattr(plot, name)
         if value is not None and value not in axes:
-            near = difflib.get_close_matches(value, keys, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else f"; grid keys: {', '.join(keys)}"
-            raise SweepError(f"{where}: plot.{name} = {value!r} is not a key of [grid]{hint}")
+            raise SweepError(f"{where}: plot.{name} = {value!r} is not a key of [grid]"
+                             f"{nearest_hint(value, keys, 'grid keys')}")
     x = plot.x or keys[0]
     over = plot.over if plot.over is not None else ("system.seed" if "system.seed" in axes else None)
     if over == x:
@@ -218,9 +216,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise SweepError(f"{where} is not valid TOML: {err}") from None
     for key in data:
         if key not in TOP_LEVEL_KEYS:
-            near = difflib.get_close_matches(key, TOP_LEVEL_KEYS, n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(TOP_LEVEL_KEYS)}"
-            raise SweepError(f"{where}: unknown key '{key}'{hint}")
+            raise SweepError(f"{where}: unknown key '{key}'{nearest_hint(key, TOP_LEVEL_KEYS, 'valid keys')}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise SweepError(f"{where}: description must be a string")

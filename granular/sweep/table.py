@@ -15,6 +15,8 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from ..schema import nearest_hint
+
 # The numeric fields of summary.json (granular.run.summary_of) that [plot] y may name, besides
 # the engine's counters ("counters.<name>", which depend on the engine).
 SUMMARY_NUMBERS = (
@@ -27,13 +29,10 @@ SUMMARY_NUMBERS = (
 
 def plottable(name: str) -> str | None:
     """Why ``name`` cannot be plotted (None if it can)."""
-    import difflib
 
     if name in SUMMARY_NUMBERS or (name.startswith("counters.") and len(name) > len("counters.")):
         return None
-    near = difflib.get_close_matches(name, SUMMARY_NUMBERS, n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else ""
-    return f"not a numeric field of summary.json (those, or counters.<name>){hint}"
+    return f"not a numeric field of summary.json (those, or counters.<name>){nearest_hint(name, SUMMARY_NUMBERS)}"
 
 
 def flatten(summary: dict, prefix: str = "") -> dict[str, Any]:
