@@ -24,7 +24,8 @@ def _add_run(sub) -> None:
     p.add_argument("scene", nargs="?", default=None,
                    help="a scene file, or a shipped scene's name (granular scenes lists them; default: fig1)")
     p.add_argument("--engine", choices=ENGINE_KINDS, help="override [engine] kind")
-    p.add_argument("--arch", choices=("cpu", "gpu"), help="override [engine] arch")
+    p.add_argument("--arch", choices=("cpu", "cuda", "vulkan", "metal", "gpu"),
+                   help="override [engine] arch (gpu: the first of cuda, vulkan, metal found)")
     p.add_argument("--out", type=Path, help="output folder (default: renders/<scene>/)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one scene value (repeatable)")
@@ -78,16 +79,17 @@ def _guarded(job) -> int:
     from .checkpoint import CheckpointError
     from .engines import CollapseError
     from .outputs import OutputsExist
-    from .run import NoDevice, RunFailed
+    from .device import NoDevice
+    from .run import RunFailed
     from .scene import SceneError
     from .simulation import Interrupted
 
     try:
         job()
-    except (SceneError, OutputsExist, NoDevice, CheckpointError) as err:
+    except (SceneError, OutputsExist, CheckpointError) as err:
         _error(str(err))
         return 2
-    except RunFailed as err:
+    except (RunFailed, NoDevice) as err:  # an absent device is an environment fault
         _error(str(err))
         return 1
     except CollapseError as err:

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__, theory
+from .device import NoDevice, init_taichi, running_arch  # noqa: F401  (re-exported for older callers)
 from .checkpoint import Checkpoint, CheckpointError, load_latest
 from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, write_fault,
                       write_text_safely)
@@ -32,68 +33,6 @@ if typing.TYPE_CHECKING:
     from .simulation import StopRequest
 
 RENDERS = Path("renders")
-
-_taichi_arch = None
-
-
-class NoDevice(RuntimeError):
-    """The scene asks for a GPU that this machine does not have."""
-
-
-def _short_source_positions() -> None:
-    """Taichi 1.7 draws a caret diagram of the source line for every expression of every kernel
-    it builds (for its error messages), also when the compiled kernel then comes from its
-    offline cache: about a quarter of the CPU time of building this program's kernels. Keep
-    the file, line and function only (what its error messages start with)."""
-    try:
-        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
-    except ImportError:  # another Taichi: leave it as it is
-        return
-
-    def position(self, node) -> str:
-        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
-
-    if hasattr(ASTTransformerContext, "get_pos_info"):
-        ASTTransformerContext.get_pos_info = position
-
-
-def _cuda_driver_loads() -> bool:
-    """Can the CUDA driver library be loaded (what Taichi needs for arch=cuda)?"""
-    import ctypes
-
-    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll"):
-        try:
-            ctypes.CDLL(name)
-            return True
-        except OSError:
-            continue
-    return False
-
-
-def init_taichi(arch: str = "cpu") -> None:
-    """Initialise Taichi once per process, f64 by default, on the named arch.
-
-    ``gpu`` means CUDA explicitly: ``ti.gpu`` can silently pick a software Vulkan device.
-    """
-    global _taichi_arch
-    import taichi as ti
-
-    if _taichi_arch is not None:
-        if _taichi_arch != arch:
-            raise RuntimeError(f"Taichi already runs on {_taichi_arch}; cannot switch to {arch} in one process")
-        return
-    target = ti.cpu if arch == "cpu" else ti.cuda
-    if arch != "cpu" and not _cuda_driver_loads():  # before Taichi, which would warn and fall back
-        raise NoDevice("engine.arch = 'gpu' needs a CUDA device, and this machine has no CUDA driver; "
-                       "use --arch cpu")
-    _short_source_positions()
-    ti.init(arch=target, default_fp=ti.f64, offline_cache=True, log_level=ti.WARN)
-    if ti.lang.impl.current_cfg().arch != target:  # Taichi falls back to the CPU silently
-        ti.reset()
-        raise NoDevice("engine.arch = 'gpu' needs a CUDA device, and Taichi found none here; "
-                       "use --arch cpu")
-    _taichi_arch = arch
-
 
 def mean_free_time0(scene: Scene) -> float:
     return theory.mean_free_time(scene.system.packing_fraction, scene.initial.temperature_translational)
@@ -172,7 +111,7 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
     if out_dir is not None:
         from .observers.energy_log import EnergyLog
 
-        extra = {"taichi_arch": scene.engine.arch, "python": platform.python_version(),
+        extra = {"taichi_arch": running_arch() or scene.engine.arch, "arch_asked": scene.engine.arch, "python": platform.python_version(),
                  "machine": platform.machine(), "processor": platform.processor() or "unknown",
                  "melt_collisions_per_particle": melt_collisions(scene)}
         observers.append(EnergyLog(out_dir / "log.h5", scene, log_trigger(scene), extra_parameters=extra,
@@ -211,7 +150,7 @@ def summary_of(sim) -> dict:
     return {
         "scene": scene.name,
         "engine": sim.engine.name,
-        "arch": scene.engine.arch,
+        "arch": running_arch() or scene.engine.arch,
         "n": s.n,
         "packing_fraction": s.packing_fraction,
         "seed": s.seed,

@@ -86,10 +86,10 @@ class Cluster:
 def start_taichi(arch: str, threads: int | None) -> None:
     """Initialise Taichi in this thread on ``arch`` with a pool of ``threads`` (None: as the
     environment says); a process whose Taichi already runs with another pool is refused."""
-    from . import run
+    from . import device
 
     if threads is not None:
-        if run._taichi_arch is None:
+        if device.running_arch() is None:
             os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
         else:
             import taichi as ti
@@ -98,7 +98,7 @@ def start_taichi(arch: str, threads: int | None) -> None:
             if arch == "cpu" and have != threads:
                 raise ClusterError(f"Taichi already runs here with {have} threads; restart the workers to "
                                    f"give it {threads}")
-    run.init_taichi(arch)
+    device.init_taichi(arch)
 
 
 # --------------------------------------------------------------------------- the runner

@@ -79,7 +79,8 @@ class Engine:
     kind: str = param("edmd", choices=ENGINE_KINDS,
                       doc="exact event-driven (edmd), parallel time-stepped (stepped), or the Boltzmann "
                           "equation without positions (dsmc, docs/beyond-maxwellian.md)")
-    arch: str = param("cpu", choices=("cpu", "gpu"), doc="where the kernels run (gpu: CUDA)")
+    arch: str = param("cpu", choices=("cpu", "cuda", "vulkan", "metal", "gpu"),
+                      doc="the Taichi backend the kernels run on (gpu: the first of cuda, vulkan, metal found)")
     precision: str = param("f64", choices=("f64", "f32"), doc="stepped only; edmd and dsmc are always f64")
     rescale_factor: float = param(
         1e4, lo=1.0, lo_open=True, hi=1e100,

@@ -107,10 +107,10 @@ def test_temperature_ratio_stop_without_observers():
     assert 0.003 < T <= 0.01
 
 
-def one_line_error(result, *fragments):
-    """Exit status 2, one line on stderr holding every fragment, no traceback."""
+def one_line_error(result, *fragments, status=2):
+    """Exit status ``status`` (2: bad input), one line on stderr holding every fragment, no traceback."""
     lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2, (result.returncode, result.stderr)
+    assert result.returncode == status, (result.returncode, result.stderr)
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
     for fragment in fragments:
         assert fragment in lines[0], (fragment, lines[0])
@@ -130,17 +130,18 @@ def test_run_exits_1_on_an_inelastic_collapse_and_keeps_the_log(tmp_path):
     assert len(log["time"]) >= 1 and log["collisions"][0] == 0
 
 
-def test_run_on_a_gpu_needs_cuda(tiny_scene, tmp_path):
-    """--arch gpu: without a CUDA device, exit 2 with one line and nothing written (Taichi would
-    fall back to the CPU silently); with one, the run is done on it."""
-    out = tmp_path / "gpu"
-    result = granular("run", str(tiny_scene), "--out", str(out), "--arch", "gpu", "--quiet")
-    if result.returncode == 2:
-        one_line_error(result, "CUDA")
+def test_run_on_cuda_needs_a_cuda_device(tiny_scene, tmp_path):
+    """--arch cuda: without a CUDA device, exit 1 (an environment fault) with one line naming what
+    to install and nothing written (Taichi would fall back to the CPU silently); with one, the run
+    is done on it and says so."""
+    out = tmp_path / "cuda"
+    result = granular("run", str(tiny_scene), "--out", str(out), "--arch", "cuda", "--quiet")
+    if result.returncode == 1:
+        one_line_error(result, "cuda", "install", status=1)
         assert not out.exists()
     else:
         assert result.returncode == 0, result.stderr
-        assert json.loads((out / "summary.json").read_text())["arch"] == "gpu"
+        assert json.loads((out / "summary.json").read_text())["arch"] == "cuda"
 
 
 def test_stress_exit_status(tmp_path):
