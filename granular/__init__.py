@@ -9,7 +9,7 @@ The model is in docs/model.md, the layout in docs/design.md.
 
 import importlib
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from .api import (RunResult, load_scene, make_simulation, read_log, read_snapshots, resume,  # noqa: E402
                   scenes, simulate)

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .machine import cpu_model
 from .scene import Scene, load_scene_text, scene_text
 from .simulation import Simulation

@@ -167,7 +167,33 @@ def init_taichi(arch: str = "cpu") -> str:
                    f"or use --arch cpu")
 
 
-def reset_for_tests() -> None:
-    """Forget the running backend after ``ti.reset()`` (tests that start Taichi twice)."""
-    global _running
-    _running = None
+class PoolMismatch(RuntimeError):
+    """Taichi already runs in this process with another CPU thread pool than the one asked for."""
+
+
+def start_taichi(arch: str, threads: int | None) -> str:
+    """Start Taichi in this thread on ``arch`` with a CPU pool of ``threads`` (a Dask worker's
+    set-up; see granular/taichi_worker.py).
+
+    Args:
+        arch: as for :func:`init_taichi`.
+        threads: the CPU thread pool's size; None leaves it as the environment says.
+
+    Returns:
+        The backend that runs.
+
+    Raises:
+        PoolMismatch: Taichi already runs here on the CPU with another pool.
+        NoDevice: as for :func:`init_taichi`.
+    """
+    if threads is not None:
+        if _running is None:
+            os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
+        elif _running == "cpu":
+            import taichi as ti
+
+            have = ti.lang.impl.current_cfg().cpu_max_num_threads
+            if have != threads:
+                raise PoolMismatch(f"Taichi already runs here with {have} threads; restart the workers to "
+                                   f"give it {threads}")
+    return init_taichi(arch)

@@ -21,7 +21,8 @@ import typing
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__, theory
+from . import theory
+from ._version import __version__
 from .device import NoDevice, init_taichi, running_arch  # noqa: F401  (re-exported for older callers)
 from .checkpoint import Checkpoint, CheckpointError, load_latest
 from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, write_fault,

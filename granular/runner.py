@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
+from .device import start_taichi
+
 PLUGIN_NAME = "granular-taichi"
 RETRIES = 2                     # a call that raises is tried this many more times
 CONNECT_TIMEOUT = "30s"         # reaching an existing scheduler
@@ -81,24 +83,6 @@ class Cluster:
         if self.in_process:
             return "in this process"
         return f"on a local cluster of {self.local_workers} worker processes"
-
-
-def start_taichi(arch: str, threads: int | None) -> None:
-    """Initialise Taichi in this thread on ``arch`` with a pool of ``threads`` (None: as the
-    environment says); a process whose Taichi already runs with another pool is refused."""
-    from . import device
-
-    if threads is not None:
-        if device.running_arch() is None:
-            os.environ["TI_CPU_MAX_NUM_THREADS"] = str(threads)
-        else:
-            import taichi as ti
-
-            have = ti.lang.impl.current_cfg().cpu_max_num_threads
-            if arch == "cpu" and have != threads:
-                raise ClusterError(f"Taichi already runs here with {have} threads; restart the workers to "
-                                   f"give it {threads}")
-    device.init_taichi(arch)
 
 
 # --------------------------------------------------------------------------- the runner
@@ -165,7 +149,7 @@ class Runner:
         if c.in_process:
             try:
                 start_taichi(self.arch, c.taichi_threads)
-            except RuntimeError as err:  # ClusterError, or run.NoDevice
+            except RuntimeError as err:  # device.PoolMismatch or device.NoDevice
                 raise ClusterError(str(err)) from None
             if self.warm_up is not None:
                 self.warm_up()

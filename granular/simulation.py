@@ -34,7 +34,8 @@ import time as wallclock
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import __version__, theory
+from . import theory
+from ._version import __version__
 from .checkpoint import Checkpoint, CheckpointError, write_checkpoint
 from .engines.base import Engine
 from .observers.base import Observer

@@ -53,7 +53,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, theory
+from . import theory
+from ._version import __version__
 from .machine import cpu_model
 from .runner import Cluster, Runner
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .. import __version__
+from .._version import __version__
 from ..machine import describe
 from ..runner import Cluster, ClusterError, Runner
 from . import engines, figures, non_gaussian, rates, ratio
