@@ -6,8 +6,20 @@ import typing
 
 from ..triggers import Trigger, restore_trigger, trigger_state
 
-if typing.TYPE_CHECKING:
-    from ..simulation import Simulation
+
+class RunView(typing.Protocol):
+    """What an observer may see of the run it watches (a :class:`granular.simulation.Simulation`
+    is one): the observables at the firing, the particles (synchronised when the observer
+    ``needs_state``), the engine's clock and counters, and the run's reference values."""
+
+    state: typing.Any            # granular.state.State
+    engine: typing.Any           # granular.engines.base.Engine: time, collisions_per_particle, counters()
+    initial_temperatures: tuple[float, float]
+
+    def observables(self) -> dict: ...
+
+    @property
+    def ratio_theory(self) -> float: ...
 
 
 class Observer:
@@ -22,7 +34,7 @@ class Observer:
     needs_state: bool = True
     checkpointed: bool = True  # False: left out of checkpoints (it writes no file), new on resume
 
-    def observe(self, sim: "Simulation") -> None:
+    def observe(self, sim: RunView) -> None:
         raise NotImplementedError
 
     def close(self) -> None:
