@@ -39,7 +39,6 @@ import gc
 import json
 import math
 import os
-import platform
 import shutil
 import statistics
 import time
@@ -49,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .machine import cpu_model
+from .machine import facts
 from .scene import Scene, load_scene_text, scene_text
 from .simulation import Simulation
 
@@ -163,26 +162,8 @@ class Measurement:
 
 # --------------------------------------------------------------------------- the machine
 def machine() -> dict:
-    """CPU, cores, OS, Python, Taichi (Taichi must be initialised)."""
-    import taichi as ti
-
-    cfg = ti.lang.impl.current_cfg()
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
-    return {
-        "cpu": cpu_model(),
-        "cores": os.cpu_count(),
-        "cores_usable": usable,
-        "os": platform.platform(),
-        "python": platform.python_version(),
-        "taichi": ".".join(str(x) for x in ti.__version__),
-        "arch": str(cfg.arch).split(".")[-1],
-        "cpu_max_num_threads": int(getattr(cfg, "cpu_max_num_threads", 0)),
-        "precision": "f64",
-        "load_average_at_start": list(os.getloadavg()),
-    }
+    """The machine's facts for the report (Taichi must be initialised): :func:`granular.machine.facts`."""
+    return facts()
 
 
 # --------------------------------------------------------------------------- gases and engines

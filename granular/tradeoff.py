@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, replace
 from functools import partial
@@ -55,7 +54,7 @@ import numpy as np
 
 from . import theory
 from ._version import __version__
-from .machine import cpu_model
+from .machine import describe
 from .runner import Cluster, Runner
 
 
@@ -520,10 +519,6 @@ def _task_for(quick: bool, n: int | None, temperature_ratio: float | None) -> Ta
     return task
 
 
-def _machine() -> str:
-    return f"{cpu_model()}, {os.cpu_count()} cores, Taichi CPU, f64"
-
-
 def run_tradeoff(out: Path, quick: bool = False, cluster: Cluster | None = None, seeds: int | None = None,
                  n: int | None = None, *, temperature_ratio: float | None = None,
                  settings: list[Setting] | None = None, shared_machine: bool = False) -> dict:
@@ -537,7 +532,7 @@ def run_tradeoff(out: Path, quick: bool = False, cluster: Cluster | None = None,
         out.mkdir(parents=True, exist_ok=True)
         workers = runner.workers  # (a local cluster: its size; an existing scheduler: its workers now)
         study = dict(mode="quick" if quick else "full", version=__version__, task=asdict(task),
-                     box_length=task.box_length(), task_note=task_note(task), machine=_machine(), workers=workers,
+                     box_length=task.box_length(), task_note=task_note(task), machine=f"{describe()}; runs on Taichi's CPU backend, f64", workers=workers,
                      shared_machine=shared_machine, seeds=seed_list, settings=[s.name for s in settings],
                      missing=MISSING, runs=[], analysis=None, started=time.strftime("%Y-%m-%d %H:%M:%S"))
         # slowest first (small steps), edmd early so that a study cut short can still be analysed

@@ -2,7 +2,6 @@
 
 import json
 import math
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -27,9 +26,8 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
     assert saved["status"] == "complete" and saved["sections"] == list(SECTIONS)
     for key in ("cpu", "cores", "os", "python", "taichi", "arch", "precision"):
         assert saved["machine"][key], key
-    # the tests run Taichi on the CPU (conftest.py): the arch is the processor's, as Taichi names it
-    cpu_arch = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64", "arm64": "arm64"}[platform.machine().lower()]
-    assert saved["machine"]["arch"] == cpu_arch and saved["machine"]["precision"] == "f64"
+    # the tests run Taichi on the CPU (conftest.py): the backend as --arch names it
+    assert saved["machine"]["arch"] == "cpu" and saved["machine"]["precision"] == "f64"
 
     through = saved["throughput"]["measurements"]
     assert {(m["engine"], m["settings"]["grid"]) for m in through} == {("edmd", "n"), ("stepped", "n"), ("edmd", "phi")}
