@@ -37,6 +37,7 @@ import taichi as ti
 
 from .. import theory
 from ..collision import resolve, tc_elastic
+from ..device import running_arch
 from ..state import vec3
 from . import keyed
 from .base import Engine
@@ -54,13 +55,16 @@ WINDOW = 4.0        # collisions per particle between two dealings (measured: 4 
 SPEED_MARGIN = 1.0 + 2.0 ** -20  # s_i = |v_i| rounded up into f32, with room for round-off
 MERGE_COLLISIONS = 1024  # about this many collisions before a collision stop are played in time order
 REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests
+DEVICE_WORK = 16384  # on a device, loop turns a cell plays in one launch (docs/backends-dsmc.md)
+DEVICE_SPREAD = 64  # on a device, threads a cell (one workgroup: its loops share no SIMD vector)
+DEVICE_CELL_LIMIT = 40000  # on llvmpipe, the largest cell whose majorant and work fit 65535 loop turns
 
 # slots of ``par`` (f64, set by the host)
 P_RATE, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE = range(8)
 # columns of ``cell`` (f64, a row per cell; counts are exact in f64 up to 2^53): the internal
 # time of the cell's next test, its majorant, the tests and collisions it played in the window,
 # the physical energy it lost in the window, the time of its last test; its last row holds the collisions and tests of the
-# finished windows and the count of speed bounds that failed
+# finished windows, the count of speed bounds that failed and 1 if a device cut a loop short
 X_TIME, X_MAJORANT, X_TESTS, X_HITS, X_LOSS, X_LAST = range(6)
 X_COLUMNS = 6
 cella = ti.types.ndarray(dtype=ti.f64, ndim=2)
@@ -182,15 +186,18 @@ def coefficients(par: f64a):
 
 
 @ti.func
-def play_cell(c, n, cells, stream, t_stop, budget, max_tests, coef, vel: vec3a, spin: vec3a, speed: f32a,
-              last: f64a, cell: cella, rough: ti.template(), friction: ti.template(), tc: ti.template()):
-    """Cell c's tests up to internal time t_stop, or until ``budget`` collisions or ``max_tests``
-    tests; returns the collisions played."""
+def play_cell(c, n, cells, stream, t_stop, budget, max_tests, max_work, coef, vel: vec3a, spin: vec3a,
+              speed: f32a, last: f64a, cell: cella, rough: ti.template(), friction: ti.template(),
+              tc: ti.template()):
+    """Cell c's tests up to internal time t_stop, or until ``budget`` collisions, ``max_tests``
+    tests or about ``max_work`` loop turns (a test 1, a candidate 3, a new majorant G); returns
+    (the collisions played, the loop turns)."""
     first, end = cell_range(c, n, cells)
     g_size = end - first
     t, u = cell[c, X_TIME], cell[c, X_MAJORANT]
     k = ti.cast(cell[c, X_TESTS], ti.i64)
     hits = ti.cast(0, ti.i64)
+    work = ti.cast(0, ti.i64)
     misses = 0
     lost, latest = cell[c, X_LOSS], cell[c, X_LAST]
     interval = 2.0 / (coef[P_RATE] * g_size * u)
@@ -201,12 +208,14 @@ def play_cell(c, n, cells, stream, t_stop, budget, max_tests, coef, vel: vec3a, 
         # tests the speed bounds reject, in a tight loop: most are
         h, i, j, x, bound = ti.u64(0), 0, 0, 0.0, 0.0
         found = False
-        while t <= t_stop and k < k_end:
+        while t <= t_stop and k < k_end and work < max_work:
             if k == next_refresh:  # the majorant afresh, every refresh tests: the gas cools
                 u = cell_majorant(first, end, speed)
                 interval = 2.0 / (coef[P_RATE] * g_size * u)
                 next_refresh += refresh
+                work += g_size
             h, i, j, x = draw(stream, k, first, g_size, u)
+            work += 1
             bound = ti.cast(speed[i], ti.f64) + ti.cast(speed[j], ti.f64)
             if x < bound:
                 found = True
@@ -217,6 +226,7 @@ def play_cell(c, n, cells, stream, t_stop, budget, max_tests, coef, vel: vec3a, 
         if not found:
             break
         hit, de, top, missed = candidate(h, i, j, x, bound, t, coef, vel, spin, speed, last, rough, friction, tc)
+        work += 3
         misses += missed
         latest = t
         k += 1
@@ -233,17 +243,53 @@ def play_cell(c, n, cells, stream, t_stop, budget, max_tests, coef, vel: vec3a, 
     cell[c, X_LOSS], cell[c, X_LAST] = lost, latest
     if misses > 0:
         ti.atomic_add(cell[cells, 2], ti.cast(misses, ti.f64))
-    return hits
+    return hits, work
+
+
+@ti.func
+def loops_cut(cells, cell: cella):
+    """Marks ``cell`` (its last row, column 3) if this thread's loops have been cut short: Mesa's
+    software Vulkan device (llvmpipe) ends every loop of a thread after 65535 turns of all its
+    loops together, silently. A loop of two turns or more (a number read from ``cell``, so that
+    no compiler unrolls the loop) that ran fewer shows it."""
+    turns = 2 + ti.cast(cell[cells, 3], ti.i32)
+    q = 0
+    while q < turns:
+        q += 1
+    if q < turns:
+        cell[cells, 3] = 1.0
 
 
 # --------------------------------------------------------------------------- kernels
+def cell_block_dim() -> int:
+    """Iterations a task of the cell loops, read when a kernel is compiled: on the CPU one cell a
+    task, so that the cells spread over the threads; on a device a workgroup of DEVICE_SPREAD
+    threads, of which the first plays the cell (Vulkan cannot dispatch the 2^17 workgroups of
+    one thread that Taichi asks for a loop of run-time length: maxComputeWorkGroupCount is
+    65535 on llvmpipe)."""
+    return 1 if running_arch() in (None, "cpu") else DEVICE_SPREAD
+
+
+def launch_work() -> int:
+    """Loop turns a cell plays in one launch: no limit on the CPU, DEVICE_WORK on a device (Mesa's
+    llvmpipe cuts a thread's loops after 65535 turns; a GPU's driver may time a long kernel out)."""
+    return NO_LIMIT if running_arch() in (None, "cpu") else DEVICE_WORK
+
+
+def launch_spread() -> int:
+    """Threads a cell in the cell loops: 1 on the CPU, DEVICE_SPREAD on a device."""
+    return cell_block_dim()
+
+
 @ti.kernel
 def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: ti.i32, high_bits: ti.i32,
          shuffle: ti.template(), t0: ti.f64, vel: vec3a, spin: vec3a, last: f64a, vel_to: vec3a,
-         spin_to: vec3a, last_to: f64a, speed: f32a, par: f64a, cell: cella, tc: ti.template()):
+         spin_to: vec3a, last_to: f64a, speed: f32a, par: f64a, cell: cella, tc: ti.template(),
+         spread: ti.template()):
     """Start a window at internal time t0: the last window's collisions and tests go into
     ``total``; sphere x of the new order is sphere permute(x) of the old (``shuffle``; written
-    into the *_to arrays); every speed bound afresh, every cell's majorant and first test time."""
+    into the *_to arrays); every speed bound afresh, every cell's majorant and first test time
+    (cell c by thread c ``spread``)."""
     n = vel.shape[0]
     ti.loop_config(serialize=True)
     for c in range(cells):
@@ -257,55 +303,66 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
             spin_to[x] = spin[y]
             if ti.static(tc):
                 last_to[x] = last[y]
-    ti.loop_config(block_dim=1)  # one cell a task, so that the cells spread over the threads
-    for c in range(cells):
-        first, end = cell_range(c, n, cells)
-        for i in range(first, end):
-            v = vel[i]
-            if ti.static(shuffle):
-                v = vel_to[i]
-            speed[i] = speed_bound(v)
-        u = cell_majorant(first, end, speed)
-        cell[c, X_MAJORANT] = u
-        cell[c, X_TIME] = t0 + 2.0 / (par[P_RATE] * (end - first) * u)
-        cell[c, X_TESTS] = 0.0
-        cell[c, X_HITS] = 0.0
-        cell[c, X_LOSS] = 0.0
-        cell[c, X_LAST] = t0
+    for i in range(n):
+        v = vel[i]
+        if ti.static(shuffle):
+            v = vel_to[i]
+        speed[i] = speed_bound(v)
+    ti.loop_config(block_dim=spread)  # a cell a task (see cell_block_dim)
+    for q in range(cells * spread):
+        if q % spread == 0:
+            c = q // spread
+            first, end = cell_range(c, n, cells)
+            u = cell_majorant(first, end, speed)
+            cell[c, X_MAJORANT] = u
+            cell[c, X_TIME] = t0 + 2.0 / (par[P_RATE] * (end - first) * u)
+            cell[c, X_TESTS] = 0.0
+            cell[c, X_HITS] = 0.0
+            cell[c, X_LOSS] = 0.0
+            cell[c, X_LAST] = t0
+            if ti.static(spread > 1):
+                loops_cut(cells, cell)
 
 
 @ti.kernel
 def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision_stop: ti.i64,
-               vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
-               rough: ti.template(), friction: ti.template(), tc: ti.template()) -> vec8:
-    """Every cell, in parallel, plays its tests up to internal time t_stop. With one cell the
-    play also stops right after the collision that makes ``collision_stop`` (with more, the
-    host stops in collisions by :func:`merge`). Returns :func:`summary`."""
+               max_work: ti.i64, vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
+               rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template()) -> vec8:
+    """Every cell, in parallel (cell c by thread c ``spread``), plays its tests up to internal
+    time t_stop, or about ``max_work`` loop turns. With one cell the play also stops right
+    after the collision that makes ``collision_stop`` (with more, the host stops in collisions
+    by :func:`merge`). Returns :func:`summary`."""
     n = vel.shape[0]
-    ti.loop_config(block_dim=1)  # one cell a task, so that the cells spread over the threads
-    for c in range(cells):
-        coef = coefficients(par)
-        budget = ti.i64(NO_LIMIT)
-        if cells == 1:
-            budget = collision_stop - ti.cast(cell[cells, 0] + cell[c, X_HITS], ti.i64)
-        play_cell(c, n, cells, cell_stream(seed, window, c), t_stop, budget, ti.i64(NO_LIMIT), coef, vel, spin, speed, last,
-                  cell, rough, friction, tc)
-    return summary(cells, cell)
+    ti.loop_config(block_dim=spread)  # a cell a task (see cell_block_dim)
+    for q in range(cells * spread):
+        if q % spread == 0:
+            c = q // spread
+            coef = coefficients(par)
+            budget = ti.i64(NO_LIMIT)
+            if cells == 1:
+                budget = collision_stop - ti.cast(cell[cells, 0] + cell[c, X_HITS], ti.i64)
+            play_cell(c, n, cells, cell_stream(seed, window, c), t_stop, budget, ti.i64(NO_LIMIT), max_work, coef,
+                      vel, spin, speed, last, cell, rough, friction, tc)
+            if ti.static(spread > 1):
+                loops_cut(cells, cell)
+    return summary(cells, cell, t_stop)
 
 
 @ti.kernel
 def merge(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision_stop: ti.i64,
-          vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
-          rough: ti.template(), friction: ti.template(), tc: ti.template()) -> vec8:
+          max_work: ti.i64, vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
+          rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template()) -> vec8:
     """The tests of all cells one at a time in the order of their times (the lower cell first
-    at equal times), up to t_stop or until ``collision_stop`` collisions in all."""
+    at equal times), up to t_stop or until ``collision_stop`` collisions in all, or about
+    ``max_work`` loop turns."""
     n = vel.shape[0]
     ti.loop_config(serialize=True)
     for _ in range(1):
         hits = ti.cast(cell[cells, 0], ti.i64)
+        work = ti.cast(0, ti.i64)
         for c in range(cells):
             hits += ti.cast(cell[c, X_HITS], ti.i64)
-        while hits < collision_stop:
+        while hits < collision_stop and work < max_work:
             best = -1
             best_time = t_stop
             for c in range(cells):
@@ -314,26 +371,34 @@ def merge(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision
                     best_time = cell[c, X_TIME]
             if best < 0:
                 break
-            hits += play_cell(best, n, cells, cell_stream(seed, window, best), t_stop, 1, 1, coefficients(par),
-                              vel, spin, speed, last, cell, rough, friction, tc)
-    return summary(cells, cell)
+            played, turns = play_cell(best, n, cells, cell_stream(seed, window, best), t_stop, 1, 1, ti.i64(NO_LIMIT),
+                                      coefficients(par), vel, spin, speed, last, cell, rough, friction, tc)
+            hits += played
+            work += turns + cells + 1
+        if ti.static(spread > 1):
+            loops_cut(cells, cell)
+    return summary(cells, cell, t_stop)
 
 
 @ti.func
-def summary(cells, cell: cella):
+def summary(cells, cell: cella, t_stop):
     """(collisions, tests, failed speed bounds, energy lost in the window, latest time of a test
-    played, 0, 0, 0), the sums over cells in cell order."""
+    played, 1 if a device cut a loop, cells with tests still to play before t_stop, 0), the sums
+    over cells in cell order."""
     out = ti.Vector.zero(ti.f64, 8)
     for _ in range(1):
         hits, tests = cell[cells, 0], cell[cells, 1]
         lost = 0.0
         latest = -INF
+        waiting = 0.0
         for c in range(cells):
             hits += cell[c, X_HITS]
             tests += cell[c, X_TESTS]
             lost += cell[c, X_LOSS]
             latest = ti.max(latest, cell[c, X_LAST])
-        out = ti.Vector([hits, tests, cell[cells, 2], lost, latest, 0.0, 0.0, 0.0])
+            if cell[c, X_TIME] <= t_stop:
+                waiting += 1.0
+        out = ti.Vector([hits, tests, cell[cells, 2], lost, latest, cell[cells, 3], waiting, 0.0])
     return out
 
 
@@ -369,6 +434,10 @@ class DSMCEngine(Engine):
         density = 6.0 * packing_fraction / math.pi
         self.collision_rate_factor = math.pi * theory.contact_value(packing_fraction) * density  # pi a^2 g n
         self.cells = max(1, round(n / cell_size))
+        if launch_spread() > 1 and -(-n // self.cells) > DEVICE_CELL_LIMIT:
+            raise ValueError(f"dsmc on {running_arch()}: cells of at most {DEVICE_CELL_LIMIT} spheres (cell_size "
+                             f"{cell_size} makes {-(-n // self.cells)}); Mesa's llvmpipe runs at most 65535 loop "
+                             f"turns a thread")
         self.feistel_rounds = keyed.feistel_rounds(n)
         self.low_bits, self.high_bits = keyed.domain_bits(n)
 
@@ -408,6 +477,7 @@ class DSMCEngine(Engine):
 
     def _take(self, out) -> None:
         self.collisions, self.tests = int(out[0]), int(out[1])
+        self._check_loops(out[5])
         if int(out[2]):
             raise RuntimeError(f"dsmc: {int(out[2])} pairs faster than their speed bounds (a bug)")
         self._energy_lost = self._loss_done + float(out[3])
@@ -430,7 +500,8 @@ class DSMCEngine(Engine):
         r = self.rule
         deal(self.seed, self.window, self.cells, self.feistel_rounds, self.low_bits, self.high_bits, shuffle,
              self._now, st.velocity, st.spin, self.last_collision, self.vel_to, self.spin_to, self.last_to,
-             self.speed, self.par, self.cell, r.tc)
+             self.speed, self.par, self.cell, r.tc, launch_spread())
+        self._check_loops(self.cell.to_numpy()[self.cells, 3] if launch_spread() > 1 else 0.0)
         if shuffle:
             st.velocity, self.vel_to = self.vel_to, st.velocity
             st.spin, self.spin_to = self.spin_to, st.spin
@@ -441,12 +512,24 @@ class DSMCEngine(Engine):
 
     def _play(self, t_stop: float, collision_stop: int, in_order: bool) -> None:
         """Play the cells up to internal time t_stop (and collision_stop, see the kernels), in
-        parallel or one test at a time in time order."""
+        parallel or one test at a time in time order; in launches of at most
+        :func:`launch_work` loop turns a cell (one launch on the CPU)."""
         r = self.rule
         kernel = merge if in_order else play_cells
-        out = kernel(self.seed, self.window, self.cells, t_stop, collision_stop, *self._cell_arrays(),
-                     r.rough, r.friction, r.tc)
-        self._take(out)
+        stops_in_collisions = in_order or self.cells == 1
+        while True:
+            tests = self.tests
+            out = kernel(self.seed, self.window, self.cells, t_stop, collision_stop, launch_work(),
+                         *self._cell_arrays(), r.rough, r.friction, r.tc, launch_spread())
+            self._take(out)
+            if not out[6] or (stops_in_collisions and self.collisions >= collision_stop) or self.tests == tests:
+                break
+
+    @staticmethod
+    def _check_loops(flag: float) -> None:
+        if flag:
+            raise RuntimeError(f"dsmc: the {running_arch()} device cut a kernel's loops short (Mesa's llvmpipe runs "
+                               f"at most 65535 loop turns a thread; dsmc.DEVICE_WORK is too large for it)")
 
     # ------------------------------------------------------------------ interface
     @property
