@@ -57,6 +57,7 @@ MERGE_COLLISIONS = 1024  # about this many collisions before a collision stop ar
 REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests
 DEVICE_WORK = 16384  # on a device, loop turns a cell plays in one launch (docs/backends-dsmc.md)
 DEVICE_SPREAD = 64  # on a device, threads a cell (one workgroup: its loops share no SIMD vector)
+CPU_SPREAD = 512    # on the CPU, loop iterations a cell: one task of Taichi's thread pool (cell_block_dim)
 DEVICE_CELL_LIMIT = 40000  # on llvmpipe, the largest cell whose majorant and work fit 65535 loop turns
 
 # slots of ``par`` (f64, set by the host)
@@ -262,12 +263,14 @@ def loops_cut(cells, cell: cella):
 
 # --------------------------------------------------------------------------- kernels
 def cell_block_dim() -> int:
-    """Iterations a task of the cell loops, read when a kernel is compiled: on the CPU one cell a
-    task, so that the cells spread over the threads; on a device a workgroup of DEVICE_SPREAD
-    threads, of which the first plays the cell (Vulkan cannot dispatch the 2^17 workgroups of
-    one thread that Taichi asks for a loop of run-time length: maxComputeWorkGroupCount is
-    65535 on llvmpipe)."""
-    return 1 if running_arch() in (None, "cpu") else DEVICE_SPREAD
+    """Iterations a task of the cell loops, where the first of them plays the cell: on the CPU
+    512, the fewest that Taichi 1.7 puts in a task of a parallel loop whatever ti.loop_config
+    asks (cpu_block_dim_adaptive: a loop over 61 cells, block_dim=1, ran in one task on one
+    thread), so that each task is one cell and the cells spread over the threads; on a device
+    a workgroup of DEVICE_SPREAD threads (Vulkan cannot dispatch the 2^17 workgroups of one
+    thread that Taichi asks for a loop of run-time length: maxComputeWorkGroupCount is 65535 on
+    llvmpipe)."""
+    return CPU_SPREAD if running_arch() in (None, "cpu") else DEVICE_SPREAD
 
 
 def launch_work() -> int:
@@ -277,7 +280,7 @@ def launch_work() -> int:
 
 
 def launch_spread() -> int:
-    """Threads a cell in the cell loops: 1 on the CPU, DEVICE_SPREAD on a device."""
+    """Iterations a cell in the cell loops: CPU_SPREAD on the CPU, DEVICE_SPREAD on a device."""
     return cell_block_dim()
 
 
@@ -289,7 +292,7 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
     """Start a window at internal time t0: the last window's collisions and tests go into
     ``total``; sphere x of the new order is sphere permute(x) of the old (``shuffle``; written
     into the *_to arrays); every speed bound afresh, every cell's majorant and first test time
-    (cell c by thread c ``spread``)."""
+    (cell c by iteration c ``spread`` of the cell loop)."""
     n = vel.shape[0]
     ti.loop_config(serialize=True)
     for c in range(cells):
@@ -320,15 +323,14 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
             cell[c, X_HITS] = 0.0
             cell[c, X_LOSS] = 0.0
             cell[c, X_LAST] = t0
-            if ti.static(spread > 1):
-                loops_cut(cells, cell)
+            loops_cut(cells, cell)
 
 
 @ti.kernel
 def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision_stop: ti.i64,
                max_work: ti.i64, vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
                rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template()) -> vec8:
-    """Every cell, in parallel (cell c by thread c ``spread``), plays its tests up to internal
+    """Every cell, in parallel (cell c by iteration c ``spread`` of the cell loop), plays its tests up to internal
     time t_stop, or about ``max_work`` loop turns. With one cell the play also stops right
     after the collision that makes ``collision_stop`` (with more, the host stops in collisions
     by :func:`merge`). Returns :func:`summary`."""
@@ -343,8 +345,7 @@ def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, coll
                 budget = collision_stop - ti.cast(cell[cells, 0] + cell[c, X_HITS], ti.i64)
             play_cell(c, n, cells, cell_stream(seed, window, c), t_stop, budget, ti.i64(NO_LIMIT), max_work, coef,
                       vel, spin, speed, last, cell, rough, friction, tc)
-            if ti.static(spread > 1):
-                loops_cut(cells, cell)
+            loops_cut(cells, cell)
     return summary(cells, cell, t_stop)
 
 
@@ -375,8 +376,7 @@ def merge(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision
                                       coefficients(par), vel, spin, speed, last, cell, rough, friction, tc)
             hits += played
             work += turns + cells + 1
-        if ti.static(spread > 1):
-            loops_cut(cells, cell)
+        loops_cut(cells, cell)
     return summary(cells, cell, t_stop)
 
 
@@ -434,7 +434,7 @@ class DSMCEngine(Engine):
         density = 6.0 * packing_fraction / math.pi
         self.collision_rate_factor = math.pi * theory.contact_value(packing_fraction) * density  # pi a^2 g n
         self.cells = max(1, round(n / cell_size))
-        if launch_spread() > 1 and -(-n // self.cells) > DEVICE_CELL_LIMIT:
+        if launch_work() < NO_LIMIT and -(-n // self.cells) > DEVICE_CELL_LIMIT:
             raise ValueError(f"dsmc on {running_arch()}: cells of at most {DEVICE_CELL_LIMIT} spheres (cell_size "
                              f"{cell_size} makes {-(-n // self.cells)}); Mesa's llvmpipe runs at most 65535 loop "
                              f"turns a thread")
@@ -501,7 +501,7 @@ class DSMCEngine(Engine):
         deal(self.seed, self.window, self.cells, self.feistel_rounds, self.low_bits, self.high_bits, shuffle,
              self._now, st.velocity, st.spin, self.last_collision, self.vel_to, self.spin_to, self.last_to,
              self.speed, self.par, self.cell, r.tc, launch_spread())
-        self._check_loops(self.cell.to_numpy()[self.cells, 3] if launch_spread() > 1 else 0.0)
+        self._check_loops(self.cell.to_numpy()[self.cells, 3])
         if shuffle:
             st.velocity, self.vel_to = self.vel_to, st.velocity
             st.spin, self.spin_to = self.spin_to, st.spin

@@ -54,8 +54,9 @@ def key(a, b):
 
 @ti.func
 def uniform(h):
-    """A double in [0, 1) from the top 53 bits of a hash."""
-    return ti.cast(h >> ti.u64(11), ti.f64) * (1.0 / 9007199254740992.0)
+    """A double in [0, 1) from the top 53 bits of a hash (converted as a signed integer, exact
+    below 2^53 and one instruction on x86-64, where an unsigned 64-bit one is a dozen)."""
+    return ti.cast(ti.cast(h >> ti.u64(11), ti.i64), ti.f64) * (1.0 / 9007199254740992.0)
 
 
 @ti.func
