@@ -6,7 +6,12 @@ For each case: a Maxwellian start, one warm-up advance (JIT and caches), then ``
 advances of ``collisions`` collisions per particle each (several windows, so the dealing of the
 spheres into cells is in the timing); prints the median and the spread, the CPU time the process
 got (on a loaded machine the wall-clock rate is the CPU share times the rate per CPU second),
-the load average, and the bytes per particle of every array the engine and its state hold.
+the load average, how the CPU time split over the process's threads (the busiest thread's share:
+1.00 when one thread did all the work, 0.50 when two shared it; unlike the wall-clock rate this
+holds on a loaded machine), and the bytes per particle of every array the engine and its state hold.
+Paired runs on one and two threads:
+
+    for t in 1 2; do TI_CPU_MAX_NUM_THREADS=$t python bench/dsmc_bench.py; done
 """
 
 import argparse
@@ -32,6 +37,26 @@ CASES = [  # (label, phi, e, beta)
 ]
 
 
+def thread_cpu_seconds() -> dict[str, float]:
+    """CPU seconds of each thread of this process so far (Linux; empty elsewhere)."""
+    out = {}
+    try:
+        tick = os.sysconf("SC_CLK_TCK")
+        for task in os.listdir("/proc/self/task"):
+            with open(f"/proc/self/task/{task}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            out[task] = (int(fields[11]) + int(fields[12])) / tick
+    except OSError:
+        pass
+    return out
+
+
+def busiest_share(before: dict[str, float], after: dict[str, float]) -> float:
+    """The largest share one thread had of the CPU time between two readings."""
+    used = [after[t] - before.get(t, 0.0) for t in after]
+    return max(used) / sum(used) if used and sum(used) > 0 else float("nan")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1_000_000)
@@ -47,23 +72,27 @@ def main() -> None:
         eng = make_engine("dsmc", make_initial_state(sc), sc)
         per = round(args.collisions * args.n / 2)
         eng.advance(until_collisions=eng.collisions + per // 4)  # warm-up
-        rates, per_cpu, shares = [], [], []
+        rates, per_cpu, shares, busiest = [], [], [], []
         for _ in range(args.repeats):
+            t0 = thread_cpu_seconds()
             c0, w0, p0 = eng.collisions, time.perf_counter(), time.process_time()
             eng.advance(until_collisions=c0 + per)
             wall, cpu = time.perf_counter() - w0, time.process_time() - p0
+            busiest.append(busiest_share(t0, thread_cpu_seconds()))
             rates.append((eng.collisions - c0) / wall)
             per_cpu.append((eng.collisions - c0) / cpu)
             shares.append(cpu / wall)
         row = dict(case=label, n=args.n, packing_fraction=phi, cells=eng.cells, median=statistics.median(rates),
                    min=min(rates), max=max(rates), per_cpu_second=statistics.median(per_cpu),
-                   cpu_share=statistics.median(shares), load_average=os.getloadavg()[0],
+                   cpu_share=statistics.median(shares), busiest_thread_share=statistics.median(busiest),
+                   threads=os.environ.get("TI_CPU_MAX_NUM_THREADS", "all"), load_average=os.getloadavg()[0],
                    acceptance=eng.counters()["acceptance"],
                    bytes_per_particle=eng.memory_bytes()["total"] / args.n)
         rows.append(row)
         print(f"{label:30s} N={args.n} ({eng.cells} cells): {row['median'] / 1e6:.3f} M collisions/s "
               f"(min {row['min'] / 1e6:.3f}, max {row['max'] / 1e6:.3f}); {row['per_cpu_second'] / 1e6:.3f} M per "
-              f"CPU second, CPU share {row['cpu_share']:.2f}, load {row['load_average']:.1f}; acceptance "
+              f"CPU second, CPU share {row['cpu_share']:.2f} (threads {row['threads']}, busiest thread "
+              f"{row['busiest_thread_share']:.2f} of the CPU time), load {row['load_average']:.1f}; acceptance "
               f"{row['acceptance']:.3f}; {row['bytes_per_particle']:.0f} bytes per particle", flush=True)
     if args.json:
         args.json.write_text(json.dumps({"machine": describe(), "rows": rows}, indent=2))
