@@ -462,6 +462,7 @@ class DSMCEngine(Engine):
         self._loss_done = 0.0  # physical energy lost in finished windows
         self._energy_lost = 0.0
         self._latest_test = 0.0
+        self._window_heat = None  # T + R (internal) at the start of the window
         self._write_par()
 
     # ------------------------------------------------------------------ helpers
@@ -490,12 +491,14 @@ class DSMCEngine(Engine):
         if self.window_end > -math.inf:  # the window that ended (deal adds its counts to total)
             self._loss_done = self._energy_lost
             self.window += 1
-        T = self.temperatures()[0] * st.velocity_scale ** 2  # internal units
+        T, R = (x * st.velocity_scale ** 2 for x in self.temperatures())  # internal units
         if T < self.reference_temperature / self.rescale_factor:  # needs_rescale, read once
             factor, drift = self._begin_rescale()
             scale_velocities(factor, drift, st.velocity, st.spin, self.rule.rough)
             self._write_par()
             T *= factor ** 2
+            R *= factor ** 2
+        self._window_heat = T + R  # an upper bound of T in the window, less its losses (_collision_rate)
         shuffle = self.cells > 1
         r = self.rule
         deal(self.seed, self.window, self.cells, self.feistel_rounds, self.low_bits, self.high_bits, shuffle,
@@ -573,8 +576,14 @@ class DSMCEngine(Engine):
     def _collision_rate(self) -> float:
         """Collisions of all spheres per unit internal time at Enskog's rate (the Maxwellian's;
         the gas's own differs by a few percent, so half the collisions still to come at this rate
-        never reach a collision stop)."""
-        T = self.temperatures()[0] * self.state.velocity_scale ** 2
+        never reach a collision stop) at T + R for T, an upper bound: the host's targets of the
+        parallel play, which change no result."""
+        st = self.state
+        if self._window_heat is None:  # a checkpoint of an engine that did not keep it
+            T = self.temperatures()[0] * st.velocity_scale ** 2
+        else:  # T <= T + R, which falls by what the window lost: no sum over the spheres, a serial pass
+            lost = (self._energy_lost - self._loss_done) * st.velocity_scale ** 2 / (1.5 * st.n)
+            T = max(self._window_heat - lost, 0.0)
         enskog = 0.5 * self.state.n * self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)
         return max(enskog, 1e-300)
 
