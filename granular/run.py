@@ -125,6 +125,10 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
     if progress:
         observers.append(Progress(scene, log_trigger(scene)))
     sim = Simulation(scene=scene, state=state, engine=engine, observers=observers)
+    if scene.forcing is not None:
+        from .forcing import WhiteNoise
+
+        sim.forcing = WhiteNoise.from_scene(scene)
     if out_dir is not None:
         ck = scene.checkpoint
         every = ck.every_collisions_per_particle
@@ -146,6 +150,7 @@ def summary_of(sim) -> dict:
         s.inertia_factor, *sim.initial_temperatures)
     e_now = obs["kinetic_energy_translational"] + obs["kinetic_energy_rotational"]
     e0 = 1.5 * s.n * sum(sim.initial_temperatures)
+    injected = sim.forcing.energy_injected if sim.forcing is not None else 0.0
     ratio_theory = sim.ratio_theory
     return {
         "scene": scene.name,
@@ -166,7 +171,7 @@ def summary_of(sim) -> dict:
         "ratio_theory": ratio_theory if math.isfinite(ratio_theory) else None,
         "theory_at_same_collisions": {"temperature_translational": float(T_s), "temperature_rotational": float(R_s)},
         "energy_lost": obs["energy_lost"],
-        "energy_balance_relative_error": (e_now + obs["energy_lost"] - e0) / e0,
+        "energy_balance_relative_error": (e_now + obs["energy_lost"] - injected - e0) / e0,
         "total_momentum": [float(x) for x in obs["total_momentum"]],
         "counters": sim.engine.counters(),
         "version": __version__,

@@ -140,6 +140,25 @@ class Checkpoint:
         None, lo=0.0, lo_open=True, doc="also every so many collisions per particle")
 
 
+FORCING_KINDS = ("white_noise",)
+
+
+@dataclass(frozen=True)
+class Forcing:
+    """A thermostat that heats the gas (docs/model.md, the driven gas): every ``interval`` each
+    sphere's velocity gets a Gaussian kick of variance ``strength`` x interval per component
+    (total momentum kept zero), and with ``spins`` its spin one that heats R at the same rate."""
+
+    strength: float = param(lo=0.0, lo_open=True, hi=1e12,
+                            doc="xi^2: the kicks heat T by xi^2 per unit time (M = 1)")
+    kind: str = param("white_noise", choices=FORCING_KINDS, doc="white_noise: Gaussian velocity kicks")
+    interval: float | None = param(
+        None, lo=0.0, lo_open=True,
+        doc="time between kicks (absent: 0.1 of the shorter Enskog mean free time at T(0) and at "
+            "the steady T of the theory)")
+    spins: bool = param(False, doc="kick the spins too (variance strength x interval / I per component)")
+
+
 SECTIONS: dict[str, type] = {
     "system": System,
     "collision": Collision,
@@ -153,6 +172,7 @@ SECTIONS: dict[str, type] = {
 OPTIONAL_SECTIONS: dict[str, type] = {
     "snapshots": Snapshots,
     "render": RenderSettings,
+    "forcing": Forcing,
 }
 TOP_LEVEL_KEYS = ("description",)
 
@@ -174,6 +194,7 @@ class Scene:
     source: str
     overrides: tuple[str, ...] = ()
     render: RenderSettings | None = None
+    forcing: Forcing | None = None
 
     def resolved(self) -> dict:
         """Every value, defaults included, as plain data."""
@@ -235,6 +256,9 @@ def _cross_checks(scene: Scene) -> None:
         if c.normal_restitution == 1.0 and (c.tangential_restitution in (-1.0, 1.0)) and c.friction is None:
             raise SceneError("run.until_temperature_ratio can never be reached: e = 1 and beta = +-1 "
                              "conserve energy")
+    if scene.forcing is not None and scene.forcing.spins and not scene.collision.rough:
+        raise SceneError("forcing.spins = true heats spins that no collision ever changes (beta = -1 without "
+                         "friction): no steady state (set forcing.spins = false or beta > -1)")
     if scene.snapshots is not None:
         sn = scene.snapshots
         if sn.every_collisions_per_particle is None and sn.points_per_decade is None:

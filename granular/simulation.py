@@ -96,6 +96,7 @@ class Simulation:
     resumed: bool = False  # restored from a checkpoint: the start is not observed again
     stop_request: StopRequest = field(default_factory=StopRequest)
     reserve: "SpaceReserve | None" = None  # given back when a write fails (outputs.SpaceReserve)
+    forcing: "WhiteNoise | None" = None  # a thermostat's kicks ([forcing], granular.forcing)
     _observables: dict | None = None
 
     @property
@@ -105,6 +106,11 @@ class Simulation:
     @property
     def ratio_theory(self) -> float:
         c, k = self.scene.collision, self.scene.system.inertia_factor
+        if self.forcing is not None:
+            s, f = self.scene.system, self.scene.forcing
+            T, R = theory.driven_steady_state(c.normal_restitution, c.tangential_restitution, k,
+                                              s.packing_fraction, f.strength, f.spins)
+            return R / T if T > 0 and math.isfinite(T) else math.nan
         return theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, k)
 
     def observables(self) -> dict:
@@ -149,6 +155,8 @@ class Simulation:
     def _next_stop(self) -> tuple[float, float, list[float]]:
         """(time, collisions per particle) of the next stop, and the observation times before it."""
         t_stop, s_stop = self._stop_point()
+        if self.forcing is not None:  # a kick changes the velocities: the engine stops there
+            t_stop = min(t_stop, self.forcing.trigger.pending()[0])
         if self.checkpoints is not None and self.checkpoints.trigger is not None:
             s_stop = min(s_stop, self.checkpoints.trigger.pending()[1])
         readers = []
@@ -202,6 +210,7 @@ class Simulation:
                            "initial_temperatures": list(self.initial_temperatures)},
             "observers": [obs.checkpoint() for obs in self.observers if obs.checkpointed],
             "schedule": trigger_state(schedule.trigger) if schedule.trigger is not None else None,
+            "forcing": self.forcing.checkpoint() if self.forcing is not None else None,
         }
         header = {"version": __version__, "scene_name": self.scene.name, "scene_toml": self.scene.source,
                   "overrides": list(self.scene.overrides), "engine": self.engine.name,
@@ -237,6 +246,11 @@ class Simulation:
                 obs.trigger.passed(now, s_now)
         if self.checkpoints is not None and self.checkpoints.trigger is not None and values["schedule"]:
             restore_trigger(self.checkpoints.trigger, values["schedule"])
+        if (values.get("forcing") is None) != (self.forcing is None):
+            raise CheckpointError(f"{ck.path}: it was written by a run {'with' if self.forcing is None else 'without'} "
+                                  f"[forcing], this one is {'without' if self.forcing is None else 'with'}")
+        if self.forcing is not None:
+            self.forcing.restore(values["forcing"])
         self.resumed = True
 
     def _after_stop(self) -> None:
@@ -279,6 +293,9 @@ class Simulation:
                         self.checkpoint()
                     break
                 self._notify_stop()
+                if self.forcing is not None and self.forcing.due(self.engine):
+                    self.forcing.apply(self.engine)  # observers at this stop saw the gas before the kick
+                    self._observables = None
                 self._after_stop()
                 start = wallclock.perf_counter()
         except BaseException as err:

@@ -198,3 +198,85 @@ def sonine_ratio(normal_restitution: float, tangential_restitution: float, inert
     rho = p1 / p2
     c = (co.A * rho - co.C) / (2.0 * co.B)
     return c + math.sqrt(c * c + rho)
+
+
+# --------------------------------------------------------------------------- the driven gas
+def driven_ratio(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                 cumulant_a20: float = 0.0, cumulant_a11: float = 0.0, sonine_b: float = 0.0) -> float:
+    """R/T of the steady state under white noise on the velocities only (docs/model.md, the
+    driven gas): the rotational equation alone, B phi_1 T = C phi_2 R, so R/T = B phi_1 / (C phi_2)
+    = eta_t k phi_1 / ((k - eta_t) phi_2) whatever the strength (all cumulants zero: the
+    Maxwellian B / C). NaN for beta = -1 (B = C = 0: R keeps its initial value)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    if co.C == 0.0:
+        return math.nan
+    p1, p2, _ = sonine_factors(cumulant_a20, cumulant_a11, sonine_b)
+    return co.B * p1 / (co.C * p2)
+
+
+def driven_steady_state(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                        packing_fraction: float, strength: float, spins: bool = False,
+                        cumulant_a20: float = 0.0, cumulant_a11: float = 0.0,
+                        sonine_b: float = 0.0, rotational_temperature: float = math.nan) -> tuple[float, float]:
+    """Steady (T, R) of the two-temperature equations heated by white noise of strength xi^2
+    (docs/model.md, the driven gas): dT/dt = G [-A phi_1 T^(3/2) + B phi_2 T^(1/2) R] + xi^2,
+    dR/dt = G [B phi_1 T^(3/2) - C phi_2 T^(1/2) R] (+ xi^2 with ``spins``).
+
+    Velocities only: R = r T with r = :func:`driven_ratio`, T^(3/2) = xi^2 / (G phi_1 (A - B r phi_2 / phi_1))
+    = xi^2 / (G phi_1 (A - B^2 / C)). With ``spins`` both equations are solved together (a cubic
+    linear in T^(3/2)). For beta = -1 R stays at ``rotational_temperature``.
+    T = inf where nothing dissipates (e = 1, beta = +-1)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor, packing_fraction)
+    p1, p2, _ = sonine_factors(cumulant_a20, cumulant_a11, sonine_b)
+    x = strength / co.G
+    if co.C == 0.0:  # smooth: the spins are cut off from the translational motion
+        decay = co.A * p1
+        T = (x / decay) ** (2.0 / 3.0) if decay > 0 else math.inf
+        return T, (math.inf if spins else rotational_temperature)
+    if not spins:
+        r = co.B * p1 / (co.C * p2)
+        decay = p1 * (co.A - co.B * r * p2 / p1)
+        T = (x / decay) ** (2.0 / 3.0) if decay > 0 else math.inf
+        return T, r * T
+    # spins heated too: the rotational equation gives p2 T^(1/2) R = (B p1 T^(3/2) + x) / C, and
+    # the translational one then T^(3/2) p1 (A - B^2 / C) = x (1 + B / C)
+    decay = p1 * (co.A - co.B * co.B / co.C)
+    if decay <= 0:
+        return math.inf, math.inf
+    u = (x * (1.0 + co.B / co.C) / decay) ** (1.0 / 3.0)
+    T = u * u
+    R = (co.B * p1 * T * u + x) / (co.C * p2 * u)
+    return T, R
+
+
+def driven_temperatures_vs_time(t, normal_restitution: float, tangential_restitution: float,
+                                inertia_factor: float, packing_fraction: float, strength: float,
+                                T0: float, R0: float, spins: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """T(t), R(t) of the driven two-temperature equations (:func:`driven_steady_state`, Maxwellian)
+    from (T0, R0), integrated by SciPy's LSODA to 1e-10 relative; ``t`` increasing from 0."""
+    from scipy.integrate import solve_ivp
+
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor, packing_fraction)
+    heat_r = strength if spins else 0.0
+
+    def rhs(_, y):
+        T, R = max(y[0], 0.0), y[1]
+        s = math.sqrt(T)
+        return [co.G * (-co.A * T * s + co.B * s * R) + strength,
+                co.G * (co.B * T * s - co.C * s * R) + heat_r]
+
+    t = np.asarray(t, dtype=float)
+    sol = solve_ivp(rhs, (0.0, float(t.max()) if t.size else 0.0), [T0, R0], method="LSODA",
+                    t_eval=t, rtol=1e-10, atol=1e-14 * max(T0, R0, 1e-300))
+    return sol.y[0], sol.y[1]
+
+
+def crossing_time(t: np.ndarray, hot: np.ndarray, cold: np.ndarray) -> float:
+    """The first time at which curve ``hot`` (above ``cold`` at t[0]) falls below ``cold``,
+    linear between samples; NaN if it never does."""
+    d = np.asarray(hot, dtype=float) - np.asarray(cold, dtype=float)
+    below = np.nonzero(d < 0)[0]
+    if d.size == 0 or d[0] <= 0 or below.size == 0:
+        return math.nan
+    i = below[0]
+    return float(t[i - 1] + (t[i] - t[i - 1]) * d[i - 1] / (d[i - 1] - d[i]))

@@ -78,6 +78,22 @@ class AtTimes(Trigger):
 
 
 @dataclass
+class EveryTime(Trigger):
+    """Fires at t = every, 2 every, ... (physical time; the k-th firing at k * every exactly,
+    not a sum of intervals, so that it falls at the same time in every run)."""
+
+    every: float
+    _k: int = field(default=1, init=False)
+
+    def pending(self) -> tuple[float, float]:
+        return self._k * self.every, math.inf
+
+    def passed(self, time: float, collisions_per_particle: float) -> None:
+        while self._k * self.every <= time * (1 + _EPS) + _EPS:
+            self._k += 1
+
+
+@dataclass
 class AnyOf(Trigger):
     """Fires when any of its parts does."""
 

@@ -244,6 +244,7 @@ class Engine(abc.ABC):
         self.rescale_factor = rescale_factor
         self.observe_cumulants = observe_cumulants
         self.collisions = 0
+        self.kicks = 0  # velocity kicks of a thermostat so far (granular.forcing)
         self._epoch = state.time_offset  # physical time at internal time 0
         self._now = 0.0  # internal time of the synchronised state
         self.reference_temperature = self.temperatures()[0] or 1.0
@@ -290,6 +291,30 @@ class Engine(abc.ABC):
     def counters(self) -> dict:
         """Engine-specific counters for the log and the summary."""
         return {}
+
+    # -- forcing ---------------------------------------------------------------------
+    def kick(self, stream: int, sigma_velocity: float, sigma_spin: float) -> None:
+        """Kick every sphere's velocity (and spin) at the engine's time (:mod:`.kicks`): the
+        spheres are synchronised, the arrays the engine advances (:meth:`_moment_arrays`) kicked
+        in place, and :meth:`state_changed` lets the engine take the new velocities up.
+
+        Args:
+            stream: the kick's key (granular.forcing).
+            sigma_velocity, sigma_spin: physical standard deviation of a component's kick.
+        """
+        from .kicks import kick
+
+        self.synchronise()
+        velocity, spin, v_at, w_at, _ = self._moment_arrays()
+        scale = self.state.velocity_scale
+        kick(stream, velocity, spin, sigma_velocity * scale, sigma_spin * scale, v_at, w_at)
+        self.kicks += 1
+        self.state_changed()
+
+    def state_changed(self) -> None:
+        """The velocities or spins of the synchronised spheres were changed from outside (a
+        kick): whatever the engine predicted from them is dropped and predicted afresh."""
+        raise NotImplementedError(f"engine {self.name} cannot take changed velocities")
 
     # -- checkpoints -----------------------------------------------------------------
     # Attributes that a checkpoint leaves out: rebuilt from the scene when an engine is made,
@@ -370,7 +395,7 @@ class Engine(abc.ABC):
         collisions and rescales (the key), or when a checkpoint is restored (which drops what is
         kept); the kinetic sums are the first six moment sums, so both come from one pass. Not
         for use while the engine is being made (its own arrays are not filled yet)."""
-        key = (self.collisions, self.state.velocity_scale, self._epoch)
+        key = (self.collisions, self.state.velocity_scale, self._epoch, self.kicks)
         kept = self.__dict__.get("_sums_kept")
         if kept is None or kept[0] != key:
             kept = self._sums_kept = (key, {})

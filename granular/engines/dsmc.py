@@ -487,6 +487,12 @@ class DSMCEngine(Engine):
                     break
             self._now = target
 
+    def state_changed(self) -> None:
+        """Velocities or spins were changed (a kick): the speed bounds and majorants no longer
+        hold, so the window ends here and the next advance deals the spheres afresh."""
+        if self.window_end > -math.inf:
+            self.window_end = min(self.window_end, self._now)
+
     def _collision_rate(self) -> float:
         """Collisions of all spheres per unit internal time at Enskog's rate (the Maxwellian's;
         the gas's own differs by a few percent, so half the collisions still to come at this rate

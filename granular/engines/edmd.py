@@ -638,6 +638,14 @@ class EventDrivenEngine(Engine):
         self._export()
         self._predict_all()
 
+    def state_changed(self) -> None:
+        """Velocities or spins in ``kin`` and ``ev`` were changed at the engine's time (every
+        clock there, :meth:`Engine.kick`): every sphere predicted afresh in one parallel pass,
+        the tree rebuilt, as after a rescale."""
+        self._write_box()
+        self._predict_all()
+        self._synced = False
+
     def counters(self) -> dict:
         c = self.counter_array.to_numpy()
         return {"events": int(c[C_EVENTS]), "collisions": int(c[C_COLLISIONS]),

@@ -1322,6 +1322,13 @@ class SteppedEngine(Engine):
         self._force_rebuild = True
         self._synced = False
 
+    def state_changed(self) -> None:
+        """Velocities or spins of the working copies were changed at the engine's time (a kick,
+        every clock there after a step): the next step rebuilds the lists and predicts every
+        candidate afresh, as after a rescale."""
+        self._force_rebuild = True
+        self._synced = False
+
     def restore_state(self, arrays, widths, values) -> None:
         super().restore_state(arrays, widths, values)
         self._bind()  # arrays of another shape (the list capacity) are new objects
