@@ -170,3 +170,50 @@ def test_every_engine_takes_the_kicks(kind):
     e0 = 1.5 * 500 * (0.5 + 0.1)
     assert abs(e_now + obs["energy_lost"] - sim.forcing.energy_injected - e0) < 1e-6 * e0
     assert obs["temperature_translational"] > 0.55
+
+
+def _driven_scene(folder: Path, kind: str) -> Path:
+    """A driven run that checkpoints every collision per particle: kicks between checkpoints,
+    T rising from 0.3 (so the kicks matter), spins kicked too."""
+    xi2 = strength_for(RUN_E, RUN_BETA, 0.4, RUN_PHI)
+    until = 6.0 * theory.mean_free_time(RUN_PHI, 1.0)
+    text = driven_scene_text(kind, 500, RUN_E, RUN_BETA, RUN_PHI, xi2, 0.3, 0.3, until, seed=4, spins=True)
+    text += "[checkpoint]\nevery_collisions_per_particle = 1.0\n[log]\nevery_collisions_per_particle = 0.25\n"
+    path = folder / f"{kind}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("kind", ["edmd", "dsmc"])
+def test_killed_driven_runs_resume_bit_for_bit(kind, tmp_path):
+    """A driven run killed with SIGKILL twice (at random rows of its log) and resumed ends bit
+    for bit where the uninterrupted run ends: the same summary, the same log rows (the kicks'
+    counter and energy are in the checkpoint)."""
+    from test_resume import _kill_at, _rows, granular, start
+    from granular.observers.energy_log import read_energy_log
+    import json
+
+    scene = _driven_scene(tmp_path, kind)
+    ref = tmp_path / "reference"
+    result = granular("run", str(scene), "--out", str(ref), "--quiet")
+    assert result.returncode == 0, result.stderr
+    total = _rows(ref)
+    rng = np.random.default_rng({"edmd": 3, "dsmc": 4}[kind])
+    out = tmp_path / "killed"
+    kills = 0
+    proc = start("run", str(scene), "--out", str(out), "--quiet")
+    for rows in sorted(rng.choice(np.arange(3, total - 2), size=2, replace=False)):
+        if _kill_at(proc, out, int(rows)):
+            kills += 1
+            proc = start("resume", str(out), "--quiet")
+    assert proc.wait(timeout=600) == 0, proc.stderr.read()
+    assert kills == 2, f"only {kills} of the kills came before the run ended"
+    a, b = (json.loads((f / "summary.json").read_text()) for f in (ref, out))
+    for key in ("collisions", "time", "temperature_translational", "temperature_rotational", "energy_lost",
+                "energy_balance_relative_error"):
+        assert a[key] == b[key], key
+    la, lb = read_energy_log(ref / "log.h5"), read_energy_log(out / "log.h5")
+    for key, col in la.items():
+        if key.startswith("engine/"):
+            continue
+        assert np.array_equal(col, lb[key], equal_nan=True), key
