@@ -24,7 +24,8 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
 - ``orientation_stepped``: stepped turns orientations the wrong way;
 - ``movie_channels``: movies are written in BGR order;
-- ``movie_frame_order``: movie frames are written in swapped pairs.
+- ``movie_frame_order``: movie frames are written in swapped pairs;
+- ``kick_variance``: the white-noise thermostat's kicks have 5 % more variance than asked.
 """
 
 
@@ -40,6 +41,7 @@ import numpy as np
 import taichi as ti
 
 import granular.collision
+import granular.engines.kicks
 import granular.motion
 import granular.theory
 
@@ -246,6 +248,20 @@ def plant_movie_frame_order() -> None:
     MovieWriter.write, MovieWriter.close = write_swapped, close_flushing
 
 
+KICK_VARIANCE_ERROR = 0.05
+_normals = granular.engines.kicks.normals
+
+
+@ti.func
+def normals_too_wide(h):
+    return _normals(h) * ti.sqrt(1.0 + KICK_VARIANCE_ERROR)
+
+
+def plant_kick_variance() -> None:
+    """The thermostat's normals (granular.engines.kicks, which draws them) 5 % too wide in variance."""
+    granular.engines.kicks.normals = normals_too_wide
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -262,6 +278,7 @@ PLANTS = {
     "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),
     "movie_channels": (plant_movie_channels, "movies written in BGR order"),
     "movie_frame_order": (plant_movie_frame_order, "movie frames written in swapped pairs"),
+    "kick_variance": (plant_kick_variance, "the thermostat's kicks 5 % too large in variance"),
 }
 
 

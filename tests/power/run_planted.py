@@ -40,6 +40,7 @@ FILES = {
     "orientation_stepped": ["test_stepped.py"],
     "movie_channels": ["test_render.py"],
     "movie_frame_order": ["test_render.py"],
+    "kick_variance": ["test_forcing.py"],
 }
 
 
