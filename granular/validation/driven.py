@@ -132,7 +132,7 @@ AGREE = 0.01  # edmd and dsmc within 1 % (or 2 standard errors)
 STEADY_GRID = ((0.9, 0.0), (0.7, 0.5), (0.9, -0.5))
 STEADY_SETTLE, STEADY_RUN = 10.0, 40.0  # collisions per particle
 MPEMBA_E, MPEMBA_BETA = 0.9, 0.0
-MPEMBA_HOT, MPEMBA_COLD = (3.0, 0.0), (2.5, 4.0)  # (T(0), R(0)), as scenes/mpemba_*.toml
+MPEMBA_HOT, MPEMBA_COLD = (3.0, 0.01), (2.5, 4.0)  # (T(0), R(0)), as scenes/mpemba_*.toml
 MPEMBA_SPAN, MPEMBA_POINTS = 10.0, 201  # mean free times at T = 1, points recorded
 FIT_HALF_WIDTH = 0.3  # mean free times either side of the first sign change: the local fit
 
@@ -274,6 +274,8 @@ def mpemba_report(results: list[dict], planned: int, out) -> tuple[str, str]:
              f"(t = {t_theory:.3f}).", "", "| engine | pairs | crossing (mean free times at T = 1) | theory - measured |",
              "|---|---|---|---|"]
     groups = by_group([r for r in results if r["error"] is None])
+    if not groups:
+        return "\n".join(lines + ["", "No runs finished yet.", ""]), "no runs finished yet"
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ax.plot(t / mft, theory_hot, "k-", lw=1, label="theory")
     ax.plot(t / mft, theory_cold, "k--", lw=1)
