@@ -140,6 +140,40 @@ def _spins_unchanged(r: dict) -> tuple[bool, str]:
     return ok, f"R = {r['temperature_rotational']:.6g} (unchanged: {ok})"
 
 
+STRONG_NOISE_T = 1e4   # the steady T of the strong-noise corner, from T(0) = 1
+LOW_NOISE_T = 1e-8     # the steady T of the low-T corner, from T(0) = 1 (rescaled on the way down)
+DRIVEN_TOLERANCE = 0.1  # T averaged over the last DRIVEN_WINDOW collisions per particle against the
+#                         Maxwellian steady T (N = 200: one reading scatters by 6 %, the average by
+#                         about 3 %; the Sonine shift is about 1 %)
+DRIVEN_WINDOW = 10.0
+
+
+def _forcing(e: float, beta: float, phi: float, T_steady: float, interval_mft: float | None = None) -> str:
+    """A [forcing] section whose Maxwellian steady T is ``T_steady`` (interval in mean free times
+    at that T, or the default)."""
+    co = theory.coefficients(e, beta, 0.4, phi)
+    strength = co.G * (co.A - co.B * co.B / co.C) * T_steady ** 1.5
+    text = f"[forcing]\nstrength = {strength!r}\n"
+    if interval_mft is not None:
+        text += f"interval = {interval_mft * theory.mean_free_time(phi, T_steady)!r}\n"
+    return text
+
+
+def _driven_to(T_steady: float, rescaled: bool = False) -> Callable[[dict], tuple[bool, str]]:
+    """The run ends within DRIVEN_TOLERANCE of the steady T (and was rescaled on the way, if asked)."""
+    def check(r: dict) -> tuple[bool, str]:
+        s, T, _ = np.array(r["ratio_record"]).T
+        T = float(T[s >= s[-1] - DRIVEN_WINDOW].mean())
+        ok = abs(T / T_steady - 1.0) < DRIVEN_TOLERANCE * tolerance_scale()
+        text = (f"T = {T:.4g} over the last {DRIVEN_WINDOW:g} collisions per particle against the steady "
+                f"{T_steady:.3g} (within {DRIVEN_TOLERANCE:.0%})")
+        if rescaled:
+            ok = ok and r["velocity_scale"] > 1.0
+            text += f", velocity scale {r['velocity_scale']:.3g}"
+        return ok, text
+    return check
+
+
 def cases(quick: bool) -> list[Case]:
     decades = 6 if quick else 12
     return [
@@ -168,6 +202,14 @@ def cases(quick: bool) -> list[Case]:
              expect_collapse=True),
         Case("collapse_with_tc", dict(e=0.05, beta=-1.0, phi=0.35, extra="tc = 1e-3"),
              "until_collisions_per_particle = 50.0"),
+        # white noise heating a gas at T = 1 to a steady T 10^4 higher (speeds 100 times up)
+        Case("strong_noise", dict(e=0.9, beta=0.0, phi=0.1),
+             f"until_time = {30 * theory.mean_free_time(0.1, STRONG_NOISE_T)!r}", _driven_to(STRONG_NOISE_T),
+             engine=_forcing(0.9, 0.0, 0.1, STRONG_NOISE_T), record_ratio=True),
+        # weak noise holding a gas at T = 1e-8: it cools there through rescales, kicked in internal units
+        Case("noise_at_very_low_T", dict(e=0.9, beta=0.0, phi=0.01),
+             f"until_time = {40 * theory.mean_free_time(0.01, LOW_NOISE_T)!r}", _driven_to(LOW_NOISE_T, rescaled=True),
+             engine=_forcing(0.9, 0.0, 0.01, LOW_NOISE_T, interval_mft=0.1), record_ratio=True),
         # the stepped engine in f32 against itself in f64 from the same start (see _against_f64)
         Case("f32_against_f64", dict(e=0.9, beta=0.0), "until_collisions_per_particle = 5.0",
              engine=F32_ENGINE),
