@@ -136,8 +136,9 @@ def test_driven_steady_state_against_the_closed_form(driven_dsmc):
     value from its own cumulants within 3 standard errors (batch means) plus 1 %, and the
     Maxwellian closed form B/C within 3 standard errors plus 4 % (where the cumulants move it
     by about 3 %); T matches the Sonine steady T likewise (the kicks heat it at xi^2, so T
-    tests the kicks' strength: 5 % more variance moves T by 3.3 %). The standard error of R/T
-    is about 0.3 %, so a 2 % error of R/T is caught. Total momentum stays at round-off and the
+    tests the kicks' strength: 5 % more variance moves T by 3.3 %). The standard errors are
+    about 0.3 % in R/T and 0.26 % in T, so (3 + 1.645) standard errors plus the 1 % floor, 2.4 %
+    in R/T and 2.2 % in T, are caught with probability 95 %. Total momentum stays at round-off and the
     energy balance closes (energy in = energy out + change)."""
     samples, sim, xi2 = driven_dsmc
     st = steady(samples, 10.0)
