@@ -312,6 +312,10 @@ def main(argv: list[str] | None = None) -> int:
                                                      "(on Dask workers)"))
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
+    from .analysis import command as analyse
+
+    analyse.add_arguments(sub.add_parser("analyse", help="clustering analysis of a snapshot file (S(k), thermal "
+                                                         "temperature, modes, clusters, distributions)"))
     args = parser.parse_args(argv)
     if args.command == "run":
         return _run(args)
@@ -323,6 +327,8 @@ def main(argv: list[str] | None = None) -> int:
         return sweep.command(args)
     if args.command == "render":
         return rerender.run(args)
+    if args.command == "analyse":
+        return analyse.run(args)
     if args.command == "stress":
         return _stress(args)
     if args.command == "validate":

@@ -88,6 +88,17 @@ def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> lis
     return observers
 
 
+def analysis_trigger(scene: Scene) -> AnyOf:
+    """The ``[analysis]`` schedule: every so many collisions per particle and/or log-spaced in time."""
+    an = scene.analysis
+    parts = []
+    if an.every_collisions_per_particle is not None:
+        parts.append(EveryCollisions(an.every_collisions_per_particle))
+    if an.points_per_decade is not None:
+        parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), an.points_per_decade))
+    return AnyOf(tuple(parts))
+
+
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
                      resume: Checkpoint | None = None, state=None):
     """State, engine and observers for a scene (Taichi must be initialised), with checkpoints
@@ -118,6 +129,10 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
                                    resume=again, write_interval=LOG_WRITE_INTERVAL))
         if scene.snapshots is not None:
             observers.extend(snapshot_observers(scene, out_dir, resume=again))
+        if scene.analysis is not None:
+            from .observers.analysis import Analysis
+
+            observers.append(Analysis(out_dir / "analysis.h5", scene, analysis_trigger(scene), resume=again))
         if scene.render is not None:
             from .render.observer import make_render_observers
 

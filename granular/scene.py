@@ -20,6 +20,7 @@ from typing import Any
 
 from . import theory
 from .lattice import lattice_cells
+from .analysis.settings import AnalysisSettings
 from .render.settings import RenderSettings
 from .schema import SceneError, nearest_hint, param, parse_section
 
@@ -112,6 +113,9 @@ class Log:
     first_time: float = param(0.01, lo=0.0, lo_open=True,
                               doc="first log-spaced point, in initial Enskog mean free times")
     cumulants: bool = param(True, doc="log the cumulants a20, a02, a11 and the spin-velocity alignment")
+    thermal: bool = param(False, doc="log the thermal temperatures (about the local flow), their ratio and the "
+                                     "flow's share of the kinetic energy ([analysis] sets the cells; "
+                                     "docs/clustering.md)")
 
 
 SNAPSHOT_FORMATS = ("h5md", "gsd", "both")
@@ -153,6 +157,7 @@ SECTIONS: dict[str, type] = {
 OPTIONAL_SECTIONS: dict[str, type] = {
     "snapshots": Snapshots,
     "render": RenderSettings,
+    "analysis": AnalysisSettings,
 }
 TOP_LEVEL_KEYS = ("description",)
 
@@ -174,6 +179,7 @@ class Scene:
     source: str
     overrides: tuple[str, ...] = ()
     render: RenderSettings | None = None
+    analysis: AnalysisSettings | None = None
 
     def resolved(self) -> dict:
         """Every value, defaults included, as plain data."""
@@ -200,12 +206,15 @@ def _parse_override(text: str) -> tuple[str, str, Any]:
 
 def _dsmc_checks(scene: Scene) -> None:
     """The DSMC engine has velocities and spins but no positions (docs/beyond-maxwellian.md)."""
-    for section in ("snapshots", "render"):
+    for section in ("snapshots", "render", "analysis"):
         if getattr(scene, section) is not None:
             raise SceneError(f"[{section}] needs positions, and engine.kind = 'dsmc' has none "
                              f"(drop [{section}] or use edmd or stepped)")
     if scene.engine.precision != "f64":
         raise SceneError("engine.precision = 'f32' is only for engine.kind = 'stepped' (dsmc is f64)")
+    if scene.log.thermal:
+        raise SceneError("log.thermal needs positions, and engine.kind = 'dsmc' has none (drop it or use edmd "
+                         "or stepped)")
 
 
 def _cross_checks(scene: Scene) -> None:
@@ -239,6 +248,10 @@ def _cross_checks(scene: Scene) -> None:
         sn = scene.snapshots
         if sn.every_collisions_per_particle is None and sn.points_per_decade is None:
             raise SceneError("[snapshots] needs every_collisions_per_particle or points_per_decade")
+    if scene.analysis is not None:
+        an = scene.analysis
+        if an.every_collisions_per_particle is None and an.points_per_decade is None:
+            raise SceneError("[analysis] needs every_collisions_per_particle or points_per_decade")
 
 
 def load_scene_text(text: str, name: str, overrides: typing.Sequence[str] = ()) -> Scene:

@@ -69,7 +69,24 @@ def log_row(sim) -> tuple[int, float, dict[str, np.ndarray]]:
     for key, value in sim.engine.counters().items():
         if isinstance(value, numbers.Real | np.number):
             values[f"engine/{key}"] = np.asarray(value, dtype=np.float64)
+    if getattr(sim.scene.log, "thermal", False):
+        values.update(thermal_row(sim))
     return int(obs["collisions"]), float(obs["time"]), values
+
+
+def thermal_row(sim) -> dict[str, np.ndarray]:
+    """``[log] thermal``: the thermal temperatures and flow shares of the synchronised state
+    (granular.analysis.fields; the cells as ``[analysis]`` sets them, else its defaults)."""
+    from ..analysis.fields import grid_cells, thermal_scalars
+    from ..analysis.settings import AnalysisSettings
+
+    state, scene = sim.state, sim.scene
+    settings = scene.analysis or AnalysisSettings()
+    L = float(state.box_length)
+    cells = grid_cells(state.n, L, settings.cell_mean_free_paths, settings.min_particles_per_cell)
+    values = thermal_scalars(state.wrapped_position(), state.physical_velocity(), state.physical_spin(), L,
+                             state.inertia_factor, cells)
+    return {name: np.float64(value) for name, value in values.items()}
 
 
 class EnergyLog(Observer):
@@ -87,6 +104,7 @@ class EnergyLog(Observer):
                  write_interval: float = 0.0):
         self.scene = scene
         self.trigger = trigger
+        self.needs_state = bool(getattr(scene.log, "thermal", False))  # the thermal T needs positions
         self.write_interval = write_interval
         # resume: the file of the run being resumed, cut back to the checkpoint by restore()
         self.h5: H5MDFile | None = (H5MDFile(path, resume=True).acquire() if resume

@@ -1,0 +1,144 @@
+"""``granular analyse SNAPSHOTS``: the clustering analysis of every frame of a snapshot file
+(H5MD or GSD) into ``analysis.h5`` and PNGs (docs/clustering.md). The same code as the
+``[analysis]`` observer of a run (:func:`granular.analysis.frame.analyse_frame`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time as wallclock
+import tomllib
+from pathlib import Path
+
+from .settings import QUANTITIES
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Analyse every frame of a snapshot file (snapshots.h5md or snapshots.gsd): S(k), coarse-grained "
+                     "fields and thermal temperatures, modes at the smallest k, clusters, scaled distributions; "
+                     "writes analysis.h5 and PNGs.")
+    p.add_argument("snapshots", type=Path, metavar="SNAPSHOTS", help="snapshots.h5md or snapshots.gsd")
+    p.add_argument("--out", type=Path, help="output folder (default: the snapshot file's folder)")
+    p.add_argument("--what", nargs="+", choices=QUANTITIES, metavar="PART",
+                   help=f"only these parts ({', '.join(QUANTITIES)}; default: the scene's [analysis] what, else all)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="analysis.KEY=VALUE",
+                   help="override an [analysis] setting, e.g. analysis.cluster_density=3 (repeatable)")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="analyse every K-th frame (default 1)")
+    p.add_argument("--inertia-factor", type=float, default=None,
+                   help="k, where the file does not say (default: the file's, else 0.4)")
+    p.add_argument("--no-plots", action="store_true", help="write analysis.h5 only")
+
+
+def _error(message: str) -> None:
+    print(f"granular: error: {message}", file=sys.stderr)
+
+
+def settings_for(scene_toml: str, overrides: list[str], what: list[str] | None):
+    """The scene's ``[analysis]`` table (or the defaults) with ``analysis.KEY=VALUE`` overrides and
+    ``what``, checked (SceneError naming the field)."""
+    from ..scene import SceneError, _parse_override, parse_section
+    from .settings import AnalysisSettings
+
+    table = dict(tomllib.loads(scene_toml).get("analysis", {})) if scene_toml else {}
+    for item in overrides:
+        section, key, value = _parse_override(item)
+        if section != "analysis":
+            raise SceneError(f"--set {item!r}: only analysis.KEY=VALUE settings apply here")
+        table[key] = value
+    if what:
+        table["what"] = list(what)
+    return parse_section(AnalysisSettings, table, "analysis")
+
+
+def analyse_snapshots(path: Path, out: Path, settings, every: int = 1, inertia_factor: float | None = None,
+                      plots: bool = True, quiet: bool = True) -> Path:
+    """Analyse ``path`` into ``out/analysis.h5`` (written to a temporary name and renamed when
+    complete) and, with ``plots``, a PNG per part.
+
+    Args:
+        path: snapshots.h5md or snapshots.gsd.
+        out: output folder.
+        settings: :class:`~granular.analysis.settings.AnalysisSettings`.
+        every: analyse every so many frames.
+        inertia_factor: k where the file does not say it (None: 0.4).
+        plots: write the PNGs.
+        quiet: no line per frame on stderr.
+    Returns:
+        the path of analysis.h5."""
+    from ..observers.analysis import analysis_parameters
+    from .frame import analyse_frame
+    from .output import AnalysisFile, read_analysis
+    from .snapshot_frames import iter_frames, snapshot_info
+
+    info = snapshot_info(path)
+    k = info.inertia_factor if info.inertia_factor is not None else (inertia_factor or 0.4)
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / "analysis.h5"
+    tmp = out / "analysis.h5.tmp"
+    file = None
+    try:
+        for frame in iter_frames(path, every):
+            if file is None:
+                file = AnalysisFile(tmp, analysis_parameters(info.n, frame.box_length, k, settings, str(path)))
+            start = wallclock.perf_counter()
+            result = analyse_frame(frame.position, frame.velocity, frame.spin, frame.box_length, k, settings)
+            file.append(frame.step, frame.time, 2.0 * frame.step / info.n, result)
+            if not quiet:
+                print(f"granular: frame t = {frame.time:.4g}: {wallclock.perf_counter() - start:.2f} s",
+                      file=sys.stderr)
+        if file is None:
+            raise ValueError(f"{path} has no frames")
+        file.sync()
+        file.close()
+        file = None
+        os.replace(tmp, target)
+    except BaseException:
+        if file is not None:
+            file.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    if plots:
+        from .plots import analysis_figures
+
+        analysis_figures(read_analysis(target), out, settings.what)
+    return target
+
+
+def run(args) -> int:
+    from ..outputs import write_fault
+    from ..scene import SceneError
+    from .snapshot_frames import snapshot_info
+
+    path = args.snapshots
+    if not path.is_file():
+        _error(f"SNAPSHOTS {path}: no such file")
+        return 2
+    if args.every < 1:
+        _error(f"--every must be at least 1, got {args.every}")
+        return 2
+    if args.inertia_factor is not None and not 0.0 < args.inertia_factor <= 2.0 / 3.0:
+        _error(f"--inertia-factor must be in (0, 2/3], got {args.inertia_factor}")
+        return 2
+    try:
+        info = snapshot_info(path)
+    except (OSError, ValueError, KeyError) as err:
+        _error(f"SNAPSHOTS {path}: not a readable snapshot file ({err})")
+        return 2
+    try:
+        settings = settings_for(info.scene_toml, args.overrides, args.what)
+    except SceneError as err:
+        _error(str(err))
+        return 2
+    out = args.out if args.out is not None else path.parent
+    if out.exists() and not out.is_dir():
+        _error(f"--out {out} exists and is not a folder")
+        return 2
+    try:
+        target = analyse_snapshots(path, out, settings, every=args.every, inertia_factor=args.inertia_factor,
+                                   plots=not args.no_plots, quiet=False)
+    except OSError as err:
+        _error(f"cannot write to {out}: {write_fault(err) or err}")
+        return 1
+    print(f"granular: wrote {target}")
+    return 0

@@ -1,0 +1,147 @@
+"""The static structure factor S(k) = |sum_j exp(-i k.r_j)|^2 / N of the density (docs/clustering.md).
+
+Two estimates:
+
+* :func:`small_k`: each wave vector k = 2 pi n / L with 0 < |n| <= ``n_max`` on its own, by the
+  direct sum over the spheres (exact; the exponentials are built from the powers of
+  exp(2 pi i x / L) along each axis and summed with a matrix product);
+* :func:`radial`: S(k) averaged over shells of |k| up to ``k_max``, from the FFT of the
+  counts on a grid (nearest grid point). The window of the grid is divided out and the
+  aliased images of the shot noise are taken away: measured = |W|^2 S + (1 - |W|^2) with
+  |W|^2 = prod sinc^2(k_a h / 2) (the images of S - 1 are neglected, which is why k_max is kept
+  below a third of the grid's Nyquist wave number). A box too large for that is folded
+  (positions modulo L / f), which gives the density modes at the multiples of f 2 pi / L exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def half_space_vectors(n_max: int) -> np.ndarray:
+    """Integer vectors n with 0 < |n| <= n_max, one of each pair +-n (S(-k) = S(k)), ordered by |n|.
+
+    Args:
+        n_max: the largest |n|.
+    Returns:
+        (m, 3) int array."""
+    r = np.arange(-n_max, n_max + 1)
+    n = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    norm2 = (n * n).sum(axis=1)
+    first = np.where(n[:, 0] != 0, n[:, 0], np.where(n[:, 1] != 0, n[:, 1], n[:, 2]))
+    keep = (norm2 > 0) & (norm2 <= n_max * n_max) & (first > 0)
+    n = n[keep]
+    order = np.lexsort((n[:, 2], n[:, 1], n[:, 0], (n * n).sum(axis=1)))
+    return n[order]
+
+
+def fourier_sums(position: np.ndarray, box_length: float, vectors: np.ndarray,
+                 weights: np.ndarray | None = None) -> np.ndarray:
+    """sum_j w_j exp(-2 pi i n.r_j / L) for each integer vector n of ``vectors``.
+
+    Args:
+        position: (N, 3).
+        box_length: L.
+        vectors: (m, 3) ints.
+        weights: (N,) or (N, c) weights (velocity components), or None for 1.
+    Returns:
+        (m,) complex, or (m, c) with weights of shape (N, c)."""
+    vectors = np.asarray(vectors, dtype=np.int64)
+    n_max = int(np.abs(vectors).max())
+    phase = np.exp(-2j * np.pi * np.asarray(position, dtype=np.float64) / box_length)  # (N, 3)
+    powers = [np.empty((2 * n_max + 1, len(position)), dtype=np.complex128) for _ in range(3)]
+    for a in range(3):
+        p = powers[a]
+        p[n_max] = 1.0
+        for m in range(1, n_max + 1):
+            p[n_max + m] = p[n_max + m - 1] * phase[:, a]
+        p[:n_max] = np.conj(p[n_max + 1:][::-1])
+    w = None if weights is None else np.asarray(weights, dtype=np.float64)
+    columns = 1 if w is None or w.ndim == 1 else w.shape[1]
+    out = np.empty((len(vectors), columns), dtype=np.complex128)
+    pairs: dict[tuple[int, int], list[int]] = {}
+    for i, (nx, ny, _) in enumerate(vectors):
+        pairs.setdefault((int(nx), int(ny)), []).append(i)
+    for (nx, ny), rows in pairs.items():
+        xy = powers[0][n_max + nx] * powers[1][n_max + ny]
+        z = powers[2][n_max + vectors[rows, 2]]                 # (r, N)
+        if w is None:
+            out[rows, 0] = z @ xy
+        else:
+            out[rows] = z @ (xy[:, None] * (w if w.ndim == 2 else w[:, None]))
+    return out[:, 0] if w is None or w.ndim == 1 else out
+
+
+def small_k(position: np.ndarray, box_length: float, n_max: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """S(k) at each of the smallest wave vectors.
+
+    Args:
+        position: (N, 3).
+        box_length: L.
+        n_max: the largest |n| of k = 2 pi n / L.
+    Returns:
+        (vectors (m, 3) ints n, S (m,))."""
+    vectors = half_space_vectors(n_max)
+    rho = fourier_sums(position, box_length, vectors)
+    return vectors, np.abs(rho) ** 2 / len(position)
+
+
+@dataclass
+class RadialStructureFactor:
+    """S(k) in shells: ``k`` the mean |k| of the wave vectors in each shell, ``value`` their mean
+    S, ``modes`` how many independent wave vectors (one of each +-k) it averages (its relative
+    statistical error is about 1/sqrt(modes) where S fluctuates as a single mode's would)."""
+
+    k: np.ndarray
+    value: np.ndarray
+    modes: np.ndarray
+    fold: int
+
+
+def fold_factor(box_length: float, k_max: float, cells: int) -> int:
+    """How often the box is folded so that k_max stays below a third of the grid's Nyquist wave
+    number pi cells f / L."""
+    return max(1, math.ceil(3.0 * k_max * box_length / (math.pi * cells)))
+
+
+def radial(position: np.ndarray, box_length: float, k_max: float = 10.0, cells: int = 128) -> RadialStructureFactor:
+    """S(k) in shells of width 2 pi f / L from the grid FFT (see the module docstring).
+
+    Args:
+        position: (N, 3) in [0, L).
+        box_length: L.
+        k_max: the largest |k| (1 / diameter).
+        cells: grid cells a side.
+    Returns:
+        :class:`RadialStructureFactor`."""
+    n = len(position)
+    f = fold_factor(box_length, k_max, cells)
+    edge = box_length / f
+    folded = np.mod(position, edge)
+    c = np.floor(folded * (cells / edge)).astype(np.int64)
+    np.clip(c, 0, cells - 1, out=c)
+    counts = np.bincount((c[:, 0] * cells + c[:, 1]) * cells + c[:, 2], minlength=cells ** 3)
+    rho = np.fft.rfftn(counts.reshape(cells, cells, cells).astype(np.float64))
+    power = (rho.real ** 2 + rho.imag ** 2) / n
+    dk = 2.0 * np.pi / edge
+    full = np.fft.fftfreq(cells, 1.0 / cells)
+    half = np.fft.rfftfreq(cells, 1.0 / cells)
+    kx, ky, kz = np.meshgrid(full * dk, full * dk, half * dk, indexing="ij")
+    h = edge / cells
+    window = (np.sinc(kx * h / (2 * np.pi)) * np.sinc(ky * h / (2 * np.pi)) * np.sinc(kz * h / (2 * np.pi))) ** 2
+    k = np.sqrt(kx * kx + ky * ky + kz * kz)
+    # rfft keeps kz >= 0: the kz = 0 and Nyquist planes hold both +-k, every other plane one of each pair
+    weight = np.where((kz == 0) | (np.abs(half[None, None, :] * dk - np.pi * cells / edge) < 1e-9 * dk), 0.5, 1.0)
+    keep = (k > 0) & (k <= k_max + 0.5 * dk)
+    s = 1.0 + (power[keep] - 1.0) / window[keep]
+    shell = np.floor(k[keep] / dk + 0.5).astype(np.int64)
+    w = weight[keep]
+    modes = np.bincount(shell, weights=w)
+    total = np.bincount(shell, weights=w * s)
+    ksum = np.bincount(shell, weights=w * k[keep])
+    used = modes > 0
+    return RadialStructureFactor(k=ksum[used] / modes[used], value=total[used] / modes[used],
+                                 modes=modes[used], fold=f)
