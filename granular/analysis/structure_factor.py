@@ -15,6 +15,7 @@ Two estimates:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -107,6 +108,46 @@ def fold_factor(box_length: float, k_max: float, cells: int) -> int:
     return max(1, math.ceil(3.0 * k_max * box_length / (math.pi * cells)))
 
 
+@functools.lru_cache(maxsize=4)
+def _grid(box_length: float, k_max: float, cells: int):
+    """The folded grid's wave vectors up to k_max (computed once per box):
+    (fold, edge, dk, window |W|^2, |k|, pair weight, shell index, the mask of them in the rfft)."""
+    f = fold_factor(box_length, k_max, cells)
+    edge = box_length / f
+    dk = 2.0 * np.pi / edge
+    full = np.fft.fftfreq(cells, 1.0 / cells)
+    half = np.fft.rfftfreq(cells, 1.0 / cells)
+    kx, ky, kz = np.meshgrid(full * dk, full * dk, half * dk, indexing="ij")
+    k = np.sqrt(kx * kx + ky * ky + kz * kz)
+    # rfft keeps kz >= 0: the kz = 0 plane holds both of each pair +-k, every other plane one
+    weight = np.where(kz == 0, 0.5, 1.0)
+    keep = (k > 0) & (k <= k_max + 0.5 * dk)
+    shell = np.floor(k[keep] / dk + 0.5).astype(np.int64)
+    h = edge / cells
+    window = (np.sinc(kx[keep] * h / (2 * np.pi)) * np.sinc(ky[keep] * h / (2 * np.pi))
+              * np.sinc(kz[keep] * h / (2 * np.pi))) ** 2
+    out = (window, k[keep], weight[keep], shell, keep)
+    for a in out:
+        a.setflags(write=False)
+    return (f, edge, dk, *out)
+
+
+def shell_mean(function, box_length: float, k_max: float = 10.0, cells: int = 128) -> np.ndarray:
+    """A function of |k| averaged over the wave vectors of each shell of :func:`radial` (what a
+    theory S(k) is compared with: the shells are 2 pi f / L wide).
+
+    Args:
+        function: S(k) of an array of |k|.
+        box_length, k_max, cells: as given to :func:`radial`.
+    Returns:
+        one value per shell, as :attr:`RadialStructureFactor.value`."""
+    _, _, _, _, k, w, shell, _ = _grid(float(box_length), float(k_max), int(cells))
+    modes = np.bincount(shell, weights=w)
+    total = np.bincount(shell, weights=w * function(k))
+    used = modes > 0
+    return total[used] / modes[used]
+
+
 def radial(position: np.ndarray, box_length: float, k_max: float = 10.0, cells: int = 128) -> RadialStructureFactor:
     """S(k) in shells of width 2 pi f / L from the grid FFT (see the module docstring).
 
@@ -118,30 +159,17 @@ def radial(position: np.ndarray, box_length: float, k_max: float = 10.0, cells: 
     Returns:
         :class:`RadialStructureFactor`."""
     n = len(position)
-    f = fold_factor(box_length, k_max, cells)
-    edge = box_length / f
+    f, edge, dk, window, k, w, shell, keep = _grid(float(box_length), float(k_max), int(cells))
     folded = np.mod(position, edge)
     c = np.floor(folded * (cells / edge)).astype(np.int64)
     np.clip(c, 0, cells - 1, out=c)
     counts = np.bincount((c[:, 0] * cells + c[:, 1]) * cells + c[:, 2], minlength=cells ** 3)
     rho = np.fft.rfftn(counts.reshape(cells, cells, cells).astype(np.float64))
-    power = (rho.real ** 2 + rho.imag ** 2) / n
-    dk = 2.0 * np.pi / edge
-    full = np.fft.fftfreq(cells, 1.0 / cells)
-    half = np.fft.rfftfreq(cells, 1.0 / cells)
-    kx, ky, kz = np.meshgrid(full * dk, full * dk, half * dk, indexing="ij")
-    h = edge / cells
-    window = (np.sinc(kx * h / (2 * np.pi)) * np.sinc(ky * h / (2 * np.pi)) * np.sinc(kz * h / (2 * np.pi))) ** 2
-    k = np.sqrt(kx * kx + ky * ky + kz * kz)
-    # rfft keeps kz >= 0: the kz = 0 and Nyquist planes hold both +-k, every other plane one of each pair
-    weight = np.where((kz == 0) | (np.abs(half[None, None, :] * dk - np.pi * cells / edge) < 1e-9 * dk), 0.5, 1.0)
-    keep = (k > 0) & (k <= k_max + 0.5 * dk)
-    s = 1.0 + (power[keep] - 1.0) / window[keep]
-    shell = np.floor(k[keep] / dk + 0.5).astype(np.int64)
-    w = weight[keep]
+    power = (rho.real[keep] ** 2 + rho.imag[keep] ** 2) / n
+    s = 1.0 + (power - 1.0) / window
     modes = np.bincount(shell, weights=w)
     total = np.bincount(shell, weights=w * s)
-    ksum = np.bincount(shell, weights=w * k[keep])
+    ksum = np.bincount(shell, weights=w * k)
     used = modes > 0
     return RadialStructureFactor(k=ksum[used] / modes[used], value=total[used] / modes[used],
                                  modes=modes[used], fold=f)

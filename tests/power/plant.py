@@ -24,7 +24,10 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
 - ``orientation_stepped``: stepped turns orientations the wrong way;
 - ``movie_channels``: movies are written in BGR order;
-- ``movie_frame_order``: movie frames are written in swapped pairs.
+- ``movie_frame_order``: movie frames are written in swapped pairs;
+- ``thermal_with_flow``: the analysis's thermal temperatures are taken without subtracting the
+  local flow (velocities about the global mean);
+- ``structure_factor_norm``: the analysis's S(k) (both estimates) normalised 10 % wrong.
 """
 
 
@@ -246,6 +249,42 @@ def plant_movie_frame_order() -> None:
     MovieWriter.write, MovieWriter.close = write_swapped, close_flushing
 
 
+def plant_thermal_with_flow() -> None:
+    import granular.analysis.fields as fields
+
+    true = fields.coarse_grained
+
+    def without_flow(position, velocity, spin, box_length, inertia_factor, cells, index=None):
+        f = true(position, velocity, spin, box_length, inertia_factor, cells, index)
+        s = f.scalars
+        n = len(velocity)
+        dof = 3.0 * (n - s["occupied_cells"])
+        V = velocity - velocity.mean(axis=0)
+        W = spin - spin.mean(axis=0)
+        s["temperature_translational_thermal"] = float((V * V).sum()) / dof
+        s["temperature_rotational_thermal"] = inertia_factor / 4.0 * float((W * W).sum()) / dof
+        s["temperature_ratio_thermal"] = s["temperature_rotational_thermal"] / s["temperature_translational_thermal"]
+        s["flow_energy_share"] = 1.0 - s["temperature_translational_thermal"] / s["temperature_translational"]
+        s["spin_flow_energy_share"] = 1.0 - s["temperature_rotational_thermal"] / s["temperature_rotational"]
+        return f
+
+    fields.coarse_grained = without_flow
+
+
+STRUCTURE_FACTOR_ERROR = 0.10
+
+
+def plant_structure_factor_norm() -> None:
+    import dataclasses as dc
+
+    import granular.analysis.structure_factor as sf
+
+    small_k, radial = sf.small_k, sf.radial
+    f = 1.0 + STRUCTURE_FACTOR_ERROR
+    sf.small_k = lambda *a, **k: (lambda v, s: (v, f * s))(*small_k(*a, **k))
+    sf.radial = lambda *a, **k: (lambda r: dc.replace(r, value=f * r.value))(radial(*a, **k))
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -262,6 +301,8 @@ PLANTS = {
     "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),
     "movie_channels": (plant_movie_channels, "movies written in BGR order"),
     "movie_frame_order": (plant_movie_frame_order, "movie frames written in swapped pairs"),
+    "thermal_with_flow": (plant_thermal_with_flow, "analysis: thermal temperature without the local flow subtracted"),
+    "structure_factor_norm": (plant_structure_factor_norm, "analysis: S(k) normalised 10 % high"),
 }
 
 

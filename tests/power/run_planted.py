@@ -40,6 +40,8 @@ FILES = {
     "orientation_stepped": ["test_stepped.py"],
     "movie_channels": ["test_render.py"],
     "movie_frame_order": ["test_render.py"],
+    "thermal_with_flow": ["test_analysis.py"],
+    "structure_factor_norm": ["test_analysis.py"],
 }
 
 

@@ -1,0 +1,307 @@
+"""The clustering analysis (granular/analysis, docs/clustering.md): S(k), the thermal
+temperature, clusters, the elastic fluid against Percus-Yevick/Verlet-Weis, and the observer,
+the energy log's thermal columns and ``granular analyse`` writing the same analysis.h5."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from granular.analysis import clusters, fields, structure_factor
+from granular.analysis.distributions import sonine_component, sonine_energy
+from granular.analysis.modes import velocity_modes
+from granular.analysis.percus_yevick import compressibility_limit, percus_yevick, verlet_weis
+
+from significance import t_limit
+
+
+def _ideal_gas(n: int, box_length: float, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).random((n, 3)) * box_length
+
+
+def test_ideal_gas_structure_factor_is_one():
+    """Uniform random points: S(k) = 1 at every k (each |rho_k|^2 / N is exponential with mean 1).
+
+    Small k: 20 configurations x 61 vectors, standard error 1/sqrt(1220) = 0.029; radial: one
+    configuration, thousands of modes (its error is 1/sqrt(total modes) = 0.008). Limits at
+    t_limit standard errors: detects a normalisation 10 % wrong (the plant
+    ``structure_factor_norm``) in both."""
+    L, n = 12.0, 3000
+    small = np.concatenate([structure_factor.small_k(_ideal_gas(n, L, seed), L, 3)[1] for seed in range(20)])
+    err = 1.0 / math.sqrt(len(small))
+    assert abs(small.mean() - 1.0) <= t_limit(len(small)) * err, small.mean()
+    r = structure_factor.radial(_ideal_gas(n, L, 99), L, k_max=8.0, cells=64)
+    mean = np.average(r.value, weights=r.modes)
+    assert abs(mean - 1.0) <= t_limit(1000) / math.sqrt(r.modes.sum()), mean
+    # and every shell with enough modes on its own
+    z = (r.value - 1.0) * np.sqrt(r.modes)
+    assert np.all(np.abs(z[r.modes >= 50]) < 5.0), z
+
+
+def test_small_k_direct_sum_and_planted_wave():
+    """The small-k sums equal the definition, and a planted plane wave of wave vector 2 pi (2, 1, 0) / L
+    gives the peak there, of height 1 + N A^2 / 4 (A the amplitude, to 10 %), in both estimates."""
+    L, n = 10.0, 20000
+    rng = np.random.default_rng(3)
+    x = _ideal_gas(50, L, 1)
+    vectors, s = structure_factor.small_k(x, L, 2)
+    k = 2 * np.pi / L * vectors[5]
+    assert s[5] == pytest.approx(abs(np.exp(-1j * x @ k).sum()) ** 2 / 50, rel=1e-10)
+    # density 1 + A cos(k0 . r) by rejection
+    A, n0 = 0.8, np.array([2, 1, 0])
+    k0 = 2 * np.pi / L * n0
+    points = rng.random((4 * n, 3)) * L
+    keep = rng.random(4 * n) * (1 + A) < 1 + A * np.cos(points @ k0)
+    points = points[keep][:n]
+    vectors, s = structure_factor.small_k(points, L, 3)
+    top = int(np.argmax(s))
+    assert tuple(vectors[top]) in ((2, 1, 0), (-2, -1, 0))
+    assert s[top] == pytest.approx(1 + n * A * A / 4, rel=0.1)
+    r = structure_factor.radial(points, L, k_max=3.0, cells=32)
+    shell = int(np.argmin(np.abs(r.k - np.linalg.norm(k0))))
+    assert int(np.argmax(r.value)) == shell
+    # one wave vector (and its partner) of the shell's modes carries the peak
+    assert r.value[shell] * r.modes[shell] == pytest.approx(1 + n * A * A / 4, rel=0.15)
+
+
+def test_thermal_temperature_of_a_gas_with_an_imposed_flow():
+    """Thermal velocities of temperature T = 0.5 plus a shear flow U sin(2 pi y / L) x with U = 2
+    (whose kinetic energy per degree of freedom, U^2 / 6 = 0.67, is more than T): the thermal
+    temperature is T and the flow share (U^2/6) / (T + U^2/6).
+
+    The estimate divides by the degrees of freedom left, 3 (N - occupied cells), so it is
+    unbiased up to the flow's variation within a cell, U^2 (2 pi h / L)^2 / 72 (0.004 = 0.8 % of T
+    here, with M = 24 cells a side); the sampling error of T is about T sqrt(2 / (3 (N - occupied)))
+    = 0.5 %: limits of 2 % detect the plant ``thermal_with_flow`` (T + U^2 / 6, a 133 % error) and a flow
+    subtracted with the wrong degrees of freedom (occupied / N = 5 %: not detected; see
+    test_thermal_temperature_of_a_homogeneous_gas)."""
+    n, L, T, U = 40000, 30.0, 0.5, 2.0
+    rng = np.random.default_rng(5)
+    x = _ideal_gas(n, L, 6)
+    v = rng.normal(scale=math.sqrt(T), size=(n, 3))
+    v[:, 0] += U * np.sin(2 * np.pi * x[:, 1] / L)
+    w = rng.normal(scale=2.0, size=(n, 3))
+    f = fields.coarse_grained(x, v, w, L, 0.4, 24)
+    s = f.scalars
+    assert s["temperature_translational"] == pytest.approx(T + U * U / 6, rel=0.02)
+    assert s["temperature_translational_thermal"] == pytest.approx(T, rel=0.02)
+    assert s["flow_energy_share"] == pytest.approx((U * U / 6) / (T + U * U / 6), abs=0.01)
+    assert abs(s["spin_flow_energy_share"]) < 0.01
+    assert s["temperature_ratio_thermal"] == pytest.approx(0.1 * 4.0 / T, rel=0.03)
+    # the flow field and its vorticity: u_x = U sin(2 pi y / L), curl_z = -du_x/dy
+    y = (np.arange(24) + 0.5) * L / 24
+    profile = np.nanmean(f.flow[..., 0], axis=(0, 2))
+    assert np.allclose(profile, U * np.sin(2 * np.pi * y / L), atol=0.15)
+    vort = np.mean(f.vorticity[..., 2], axis=(0, 2))
+    assert np.allclose(vort, -U * 2 * np.pi / L * np.cos(2 * np.pi * y / L), atol=0.12)
+    # the shear mode at k_min along y carries the flow: |j_x|^2 / (2 N T) ~ N U^2 / (8 T)
+    m = velocity_modes(x, v, L)
+    assert m["transverse"][0] > 100
+
+
+def test_thermal_temperature_of_a_homogeneous_gas():
+    """A homogeneous gas (no flow): the thermal temperature equals T, the coarse-graining's bias
+    (3 degrees of freedom per occupied cell, occupied / N = 20 % here with 2 spheres a cell) being
+    taken out. Mean of 20 configurations, standard error 0.2 %: detects a bias of 1 %, and would
+    see the uncorrected estimate (20 % low) at once."""
+    n, L = 4000, 16.0
+    values = []
+    for seed in range(20):
+        rng = np.random.default_rng(100 + seed)
+        v = rng.normal(size=(n, 3))
+        f = fields.coarse_grained(_ideal_gas(n, L, seed), v, v, L, 0.4, 12)
+        values.append(f.scalars["temperature_translational_thermal"] / f.scalars["temperature_translational"])
+    mean, err = np.mean(values), np.std(values, ddof=1) / math.sqrt(len(values))
+    assert abs(mean - 1.0) <= t_limit(len(values)) * err + 1e-3, (mean, err)
+
+
+def _blob(corner, side: int, spacing: float = 1.05) -> np.ndarray:
+    g = np.arange(side) * spacing
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) + np.asarray(corner)
+
+
+def test_clusters_of_a_constructed_configuration():
+    """Two dense cubes of spheres (216 and 125, one across the periodic boundary) in a dilute
+    lattice gas: both criteria find the two, of the right sizes, the largest share 216 / N."""
+    L = 40.0
+    a = _blob((5.0, 5.0, 5.0), 6)
+    b = np.mod(_blob((37.5, 20.0, 20.0), 5), L)  # wraps across x = L
+    g = np.arange(0.0, L, 4.0)
+    gas = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) + 1.7
+    near = np.zeros(len(gas), bool)
+    for blob in (a, b):
+        d = np.abs(gas[:, None, :] - blob[None, :, :])
+        d = np.minimum(d, L - d)
+        near |= (np.sqrt((d ** 2).sum(-1)) < 3.0).any(axis=1)
+    x = np.concatenate([a, b, gas[~near]])
+    sizes = clusters.particle_clusters(x, L, distance=1.2, min_neighbours=3)
+    assert list(sizes) == [216, 125]
+    counts = np.bincount(fields.cell_index(x, L, 10), minlength=1000).reshape(10, 10, 10).astype(float)
+    grid = clusters.grid_clusters(counts, threshold=4.0)  # cells of 4 diameters, 1.2 spheres on average
+    assert len(grid) == 2 and grid[0] >= 150 and grid[1] >= 80 and grid.sum() <= 341 + 20, grid
+    edges, number, share = clusters.size_histogram(sizes, len(x))
+    assert number.sum() == 2 and share.sum() == pytest.approx(341 / len(x))
+    labels, count = clusters.periodic_labels(np.pad(np.ones((1, 1, 1), bool), ((0, 3), (0, 3), (0, 3))) |
+                                             np.pad(np.ones((1, 1, 1), bool), ((3, 0), (0, 3), (0, 3))))
+    assert count == 1  # two cells joined across the boundary
+
+
+def test_sonine_curves_are_normalised():
+    """The Sonine-corrected marginals integrate to one and keep <c_x^2> = 1/2, <c^2> = 3/2, and
+    their fourth moments carry the cumulant: <c^4> = (15/4)(1 + a2)."""
+    a2 = 0.1
+    c = np.linspace(-8, 8, 20001)
+    f = sonine_component(c, a2)
+    assert np.trapezoid(f, c) == pytest.approx(1.0, abs=1e-6)
+    assert np.trapezoid(c * c * f, c) == pytest.approx(0.5, abs=1e-6)
+    x = np.linspace(0, 60, 60001)
+    g = sonine_energy(x, a2)
+    assert np.trapezoid(g, x) == pytest.approx(1.0, abs=1e-5)
+    assert np.trapezoid(x * g, x) == pytest.approx(1.5, abs=1e-5)
+    assert np.trapezoid(x * x * g, x) == pytest.approx(3.75 * (1 + a2), abs=1e-4)
+
+
+def test_percus_yevick_limits():
+    """PY's S(0) is (1 - phi)^4 / (1 + 2 phi)^2; S -> 1 at large k; VW lies near PY."""
+    for phi in (0.1, 0.3):
+        assert percus_yevick([1e-6], phi)[0] == pytest.approx(compressibility_limit(phi), rel=1e-6)
+        assert percus_yevick([200.0], phi)[0] == pytest.approx(1.0, abs=0.01)
+        assert verlet_weis([200.0], phi)[0] == pytest.approx(1.0, abs=0.01)
+
+
+# --------------------------------------------------------------------------- a run, analysed twice
+ELASTIC_PHI = 0.3
+ELASTIC_EXTRA = """
+[log]
+thermal = true
+cumulants = false
+[snapshots]
+every_collisions_per_particle = 1.0
+format = "both"
+[analysis]
+every_collisions_per_particle = 1.0
+"""
+
+
+@pytest.fixture(scope="module")
+def elastic_run(tmp_path_factory):
+    """An elastic smooth hard-sphere fluid (N = 864, phi = 0.3), 12 collisions per particle after
+    a melt of 10, with snapshots, the [analysis] observer and the thermal log every collision
+    per particle."""
+    import granular
+    from granular.scene import load_scene_text, scene_text
+
+    text = scene_text(864, ELASTIC_PHI, 1.0, -1.0, until="until_collisions_per_particle = 12.0", melt=10.0)
+    out = tmp_path_factory.mktemp("elastic")
+    granular.simulate(load_scene_text(text + ELASTIC_EXTRA, "elastic"), out=out)
+    return out
+
+
+def test_elastic_fluid_structure_factor_against_verlet_weis(elastic_run):
+    """S(k) of the elastic fluid at phi = 0.3 against PY with the Verlet-Weis correction, each
+    averaged over the same wave vectors (structure_factor.shell_mean), over the shells from
+    k = 5 to 10 (the first peak, near 6.6, and beyond): the mean relative deviation is within
+    3 % and each shell within t_limit standard errors (the scatter of 12 frames, one collision per
+    particle apart, taken as independent) plus 3 %. At N = 2048 and 20 frames the deviations are
+    below 1.5 % from k = 5 on (docs/clustering.md); the limits detect S(k) normalised 10 % wrong
+    (the plant ``structure_factor_norm``). Below k = 5, where S < 0.8, PY/VW and the measurement
+    differ by up to 0.03 in absolute terms (a small box; see the docs) and are not tested."""
+    from granular.analysis.output import read_analysis
+
+    a = read_analysis(elastic_run / "analysis.h5")
+    sf = a["structure_factor"]
+    v = sf["value"][1:]
+    mean, err = v.mean(axis=0), v.std(axis=0, ddof=1) / math.sqrt(len(v))
+    L = float(a["parameters"]["attrs"]["box_length"])
+    theory = structure_factor.shell_mean(lambda k: verlet_weis(k, ELASTIC_PHI), L, 10.0, 128)
+    band = (sf["k"] >= 5.0) & (sf["k"] <= 10.0)
+    rel = (mean - theory) / theory
+    print(np.round(sf["k"][band], 2), np.round(rel[band], 4))
+    assert abs(rel[band].mean()) < 0.03, rel[band]
+    assert np.all(np.abs(mean - theory)[band] <= t_limit(len(v)) * err[band] + 0.03 * theory[band])
+
+
+def test_analysis_file_layout_and_the_command_agree(elastic_run, tmp_path):
+    """analysis.h5 as specified (/structure_factor/{k, value, time} with value frames x k, the
+    scalars under /observables), the same from ``granular analyse`` on the H5MD snapshots (the
+    same code on the same frames: equal) and on the GSD ones (single precision: to 1e-4), with
+    its PNGs; the energy log's thermal columns; for this homogeneous elastic gas the thermal
+    temperature equals T to 3 % and the flow share is below 3 %."""
+    import h5py
+
+    from granular.analysis.output import read_analysis
+    from granular.api import read_log
+    from granular.cli import main
+
+    with h5py.File(elastic_run / "analysis.h5", "r") as f:
+        frames = f["structure_factor/value"].shape[0]
+        assert frames == 13
+        assert f["structure_factor/value"].shape == (frames, len(f["structure_factor/k"]))
+        assert f["structure_factor/time"].shape == (frames,)
+        assert f["structure_factor_small_k/wave_vector"].shape[1] == 3
+        assert f["modes/transverse"].shape == (frames, 3)
+        assert f["observables/temperature_translational_thermal/value"].shape == (frames,)
+        assert f["distributions/velocity/value"].shape == (frames, 100)
+        assert f["clusters/grid/share"].shape[0] == frames
+    observed = read_analysis(elastic_run / "analysis.h5")
+    assert main(["analyse", str(elastic_run / "snapshots.h5md"), "--out", str(tmp_path / "h5md")]) == 0
+    again = read_analysis(tmp_path / "h5md" / "analysis.h5")
+    for path in ("structure_factor", "structure_factor_small_k", "modes"):
+        for key, value in observed[path].items():
+            if key != "attrs":
+                np.testing.assert_allclose(again[path][key], value, rtol=1e-12, err_msg=f"{path}/{key}")
+    for name, series in observed["observables"].items():
+        if name != "attrs":
+            np.testing.assert_allclose(again["observables"][name]["value"], series["value"], rtol=1e-12,
+                                       err_msg=name)
+    for png in ("structure_factor", "fields", "modes", "clusters", "distributions"):
+        assert (tmp_path / "h5md" / f"{png}.png").stat().st_size > 1000
+    assert main(["analyse", str(elastic_run / "snapshots.gsd"), "--out", str(tmp_path / "gsd"), "--no-plots",
+                 "--what", "structure_factor", "fields"]) == 0
+    gsd = read_analysis(tmp_path / "gsd" / "analysis.h5")
+    assert "clusters" not in gsd
+    np.testing.assert_allclose(gsd["structure_factor"]["value"], observed["structure_factor"]["value"], rtol=1e-3)
+    log = read_log(elastic_run / "log.h5")
+    T, T_th = log["temperature_translational"], log["temperature_translational_thermal"]
+    assert np.all(np.abs(T_th / T - 1.0) < 0.03)
+    assert np.all(np.abs(log["flow_energy_share"]) < 0.03)
+    assert np.all(np.isfinite(log["temperature_ratio_thermal"]))
+
+
+def test_analyse_refuses_bad_input(tmp_path, capsys):
+    """A missing file, a bad setting: one line naming it, exit 2, nothing written."""
+    from granular.cli import main
+
+    assert main(["analyse", str(tmp_path / "none.h5md"), "--out", str(tmp_path / "o")]) == 2
+    (tmp_path / "x.h5md").write_bytes(b"not hdf5")
+    assert main(["analyse", str(tmp_path / "x.h5md"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "x.h5md" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_analysis_means_no_analysis_code(tmp_path):
+    """A scene without [analysis] nor [log] thermal builds no analysis observer, imports no
+    analysis code (but its settings) and its energy log reads velocities only (it does not stop
+    the dynamics). In a fresh process, so that nothing imported by the other tests counts."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+from pathlib import Path
+from granular.run import build_simulation, init_taichi
+from granular.scene import load_scene_text, scene_text
+init_taichi("cpu")
+scene = load_scene_text(scene_text(500, 0.1, 0.9, 0.0), "plain")
+assert scene.analysis is None and not scene.log.thermal
+sim = build_simulation(scene, Path({str(tmp_path)!r}))
+assert all(not obs.needs_state for obs in sim.observers), sim.observers
+sim.close()
+loaded = [m for m in sys.modules if m.startswith("granular.analysis.") and m != "granular.analysis.settings"]
+assert not loaded, loaded
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
