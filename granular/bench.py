@@ -86,6 +86,8 @@ class Plan:
     features_stepped: bool = True              # also time the rule features with stepped
     snapshot_every: float = 5.0                # collisions per particle between snapshots
     frame_every: float = 1.0                   # collisions per particle between frames
+    analysis_every: float = 5.0                # collisions per particle between analysis frames
+    analysis_frame_n: int = 1_000_000          # spheres of the timed analysis frame (S(k), fields, thermal T)
     frame_size: tuple[int, int] = (1280, 720)
     movie: bool = True
     left_out: tuple[str, ...] = ()
@@ -107,6 +109,7 @@ QUICK = Plan(repeats=3, repeats_stepped=2, n_fixed=10_000, edmd_n=(1_000, 10_000
              stepped_n=(1_000, 10_000, 100_000), edmd_phi=(0.05, 0.25, 0.45), stepped_phi=(0.05, 0.25, 0.45),
              edmd_work=200_000, stepped_work=20_000, features_n=10_000, features_repeats=5,
              features_repeats_stepped=3, features_edmd_work=100_000, features_stepped_work=10_000,
+             analysis_frame_n=100_000,
              left_out=("--quick: N = 3e3, 3e4, 3e5 and 1e6, and 6 of the 9 packing fractions, are left out; "
                        "the phi grid is at N = 10 000 instead of 32 000, the features at N = 10 000",
                        *FULL.left_out))
@@ -430,6 +433,10 @@ def feature_variants(plan: Plan) -> list[tuple[str, str, str, Scene, dict]]:
             f"\n[render]\nwidth = {w}\nheight = {h}\nschedule = \"collisions\"\n"
             f"every_collisions_per_particle = {every:g}\nmovie = {str(plan.movie).lower()}\n"))
 
+    def analysis(every: float) -> Scene:
+        return gas(n, phi, 1.0, -1.0, sections=(
+            f"\n[analysis]\nevery_collisions_per_particle = {every:g}\nwhat = [\"structure_factor\", \"fields\"]\n"))
+
     return [
         ("spins", "off", "beta = -1, spin code compiled out", smooth, {}),
         ("spins", "idle", "beta = -1, spin code compiled in", smooth, {"rough": True}),
@@ -450,6 +457,10 @@ def feature_variants(plan: Plan) -> list[tuple[str, str, str, Scene, dict]]:
         ("rendering", "idle", "frame observer present, never due", render(IDLE), {}),
         ("rendering", "on", f"{w}x{h} frame{' + H.264 movie' if plan.movie else ''} every "
          f"{plan.frame_every:g} collisions per particle", render(plan.frame_every), {}),
+        ("analysis", "off", "no [analysis]", smooth, {}),
+        ("analysis", "idle", "analysis observer present, never due", analysis(IDLE), {"analysis": IDLE}),
+        ("analysis", "on", f"S(k), fields and thermal T every {plan.analysis_every:g} collisions per particle",
+         analysis(plan.analysis_every), {"analysis": plan.analysis_every}),
     ]
 
 
@@ -467,6 +478,10 @@ def observers_for(scene: Scene, options: dict, scratch: Path, tag: str) -> list:
         from .render.observer import FrameObserver
 
         out.append(FrameObserver(scene, scene.render, scratch / tag))
+    if "analysis" in options:
+        from .observers.analysis import Analysis
+
+        out.append(Analysis(scratch / f"{tag}.analysis.h5", scene, EveryCollisions(options["analysis"])))
     for obs in out:
         obs.trigger.passed(0.0, 0.0)
     return out
@@ -486,7 +501,7 @@ def run_features(plan: Plan, report: "Report") -> None:
         engines = ["edmd"] + (["stepped"] if plan.features_stepped else [])
         for feature in dict.fromkeys(v[0] for v in variants):
             for kind in engines:
-                if kind == "stepped" and feature in ("snapshots", "rendering"):
+                if kind == "stepped" and feature in ("snapshots", "rendering", "analysis"):
                     continue  # an observer costs the same whatever the engine
                 runs = []
                 try:
@@ -514,8 +529,44 @@ def run_features(plan: Plan, report: "Report") -> None:
                 report.write()
                 del runs
                 gc.collect()
+        report.data["features"]["analysis_frame"] = analysis_frame_cost(plan.analysis_frame_n)
+        a = report.data["features"]["analysis_frame"]
+        report.say(f"features analysis frame at N = {a['n']}: {a['seconds']['median']:.3f} s wall, "
+                   f"{a['cpu_seconds']['median']:.3f} s CPU")
+        report.write()
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def analysis_frame_cost(n: int, repeats: int = 3) -> dict:
+    """Wall and CPU seconds of one analysis frame of what the speed target names (S(k) at the
+    smallest wave vectors, the coarse-grained fields and the thermal temperatures; plus the
+    radial S(k) and the modes at k_min, timed on their own) at N = ``n``, phi = 0.1, on uniform
+    random positions and Maxwellian velocities (the cost does not depend on the configuration)."""
+    import time as wallclock
+
+    from .analysis import fields, modes, structure_factor
+
+    rng = np.random.default_rng(0)
+    L = (n * np.pi / 0.6) ** (1.0 / 3.0)
+    x = rng.random((n, 3)) * L
+    v = rng.normal(size=(n, 3))
+    w = rng.normal(size=(n, 3))
+    cells = fields.grid_cells(n, L)
+    parts = {"target": lambda: (structure_factor.small_k(x, L, 3), fields.coarse_grained(x, v, w, L, 0.4, cells)),
+             "radial": lambda: structure_factor.radial(x, L, 10.0, 128),
+             "modes": lambda: modes.velocity_modes(x, v, L)}
+    out = {"n": n, "cells": cells, "what": "S(k) of each |n| <= 3 and the fields with the thermal temperatures"}
+    for name, job in parts.items():
+        walls, cpus = [], []
+        for _ in range(repeats):
+            w0, c0 = wallclock.perf_counter(), wallclock.process_time()
+            job()
+            walls.append(wallclock.perf_counter() - w0)
+            cpus.append(wallclock.process_time() - c0)
+        key = "" if name == "target" else f"{name}_"
+        out[f"{key}seconds"], out[f"{key}cpu_seconds"] = spread(walls), spread(cpus)
+    return out
 
 
 def throughput_figure(measurements: list[dict], mc: dict, path: Path) -> None:
@@ -714,6 +765,13 @@ def markdown(data: dict) -> str:
             lines.append(f"| {feature} | {engine} | {cell('off')} | {cell('idle')} | {cell('on')} | "
                          f"{ratio('idle')} | {ratio('on')} | {per} | {what} |")
         lines.append("")
+        a = data["features"].get("analysis_frame")
+        if a:
+            s = lambda x: f"{x['median']:.3f} ({x['min']:.3f}-{x['max']:.3f})"
+            lines += [f"One analysis frame at N = {a['n']} ({a['what']}; {a['cells']}^3 cells; NumPy on the "
+                      f"host): {s(a['seconds'])} s wall, {s(a['cpu_seconds'])} s CPU; the radial S(k) "
+                      f"{s(a['radial_seconds'])} s and the modes at k_min {s(a['modes_seconds'])} s more "
+                      "(wall). Target: at most 1 s a frame at N = 10^6 (docs/clustering.md).", ""]
     return "\n".join(lines)
 
 

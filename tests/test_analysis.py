@@ -48,7 +48,7 @@ def test_small_k_direct_sum_and_planted_wave():
     x = _ideal_gas(50, L, 1)
     vectors, s = structure_factor.small_k(x, L, 2)
     k = 2 * np.pi / L * vectors[5]
-    assert s[5] == pytest.approx(abs(np.exp(-1j * x @ k).sum()) ** 2 / 50, rel=1e-10)
+    assert s[5] == pytest.approx(abs(np.exp(-1j * x @ k).sum()) ** 2 / 50, rel=1e-5)  # complex64 phases
     # density 1 + A cos(k0 . r) by rejection
     A, n0 = 0.8, np.array([2, 1, 0])
     k0 = 2 * np.pi / L * n0

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY = Plan(repeats=1, repeats_stepped=1, features_repeats=1, features_repeats_stepped=1,
             n_fixed=500, edmd_n=(500,), stepped_n=(500,), edmd_phi=(0.3,), stepped_phi=(),
             edmd_work=2000, stepped_work=500, features_edmd_work=2000, features_n=500,
-            features_stepped=False, frame_size=(64, 48), movie=False)
+            features_stepped=False, frame_size=(64, 48), movie=False, analysis_frame_n=2000)
 
 
 def positive(stats: dict) -> bool:
@@ -47,11 +47,11 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
 
     features = saved["features"]["measurements"]
     rows = {(m["feature"], m["variant"]) for m in features}
-    assert rows == {(f, v) for f in ("spins", "friction", "tc", "snapshots", "rendering")
+    assert rows == {(f, v) for f in ("spins", "friction", "tc", "snapshots", "rendering", "analysis")
                     for v in ("off", "idle", "on")}
     for m in features:
         assert positive(m["collisions_per_second"]) and positive(m["relative_to_off"]), m["label"]
-        observes = m["variant"] == "on" and m["feature"] in ("snapshots", "rendering")
+        observes = m["variant"] == "on" and m["feature"] in ("snapshots", "rendering", "analysis")
         assert (sum(m["observations"]) > 0) == observes, m["label"]
     assert not (tmp_path / "features_scratch").exists()
     assert data["throughput"] == saved["throughput"]
@@ -59,7 +59,10 @@ def test_tiny_bench_writes_json_markdown_and_plot(tmp_path):
     report = (tmp_path / "bench.md").read_text()
     assert "## Throughput" in report and "## Cost of the optional features" in report
     assert "| granular run: M collisions/s | run / bare |" in report
-    assert "| rendering | edmd |" in report
+    assert "| rendering | edmd |" in report and "| analysis | edmd |" in report
+    frame = saved["features"]["analysis_frame"]
+    assert frame["n"] == 2000 and positive(frame["seconds"]) and positive(frame["cpu_seconds"])
+    assert "One analysis frame at N = 2000" in report
     assert (tmp_path / "throughput.png").stat().st_size > 10_000
 
 

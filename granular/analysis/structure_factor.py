@@ -39,9 +39,29 @@ def half_space_vectors(n_max: int) -> np.ndarray:
     return n[order]
 
 
+CHUNK = 1 << 15  # spheres per block of the sums (the block's exponentials stay in cache)
+
+
+def _axis_powers(position: np.ndarray, box_length: float, n_max: int) -> np.ndarray:
+    """exp(-2 pi i m x_a / L) for m = -n_max .. n_max: (3, 2 n_max + 1, n), complex64 (phases
+    good to 1e-6, the sums accumulated in complex128 per block)."""
+    angle = ((-2.0 * np.pi / box_length) * np.asarray(position, dtype=np.float64).T).astype(np.float32)
+    out = np.empty((3, 2 * n_max + 1, angle.shape[1]), dtype=np.complex64)
+    base = out[:, min(n_max + 1, 2 * n_max)]
+    base.real, base.imag = np.cos(angle), np.sin(angle)
+    base = base.copy()
+    out[:, n_max] = 1.0
+    for m in range(1, n_max + 1):
+        out[:, n_max + m] = out[:, n_max + m - 1] * base
+    out[:, :n_max] = np.conj(out[:, n_max + 1:][:, ::-1])
+    return out
+
+
 def fourier_sums(position: np.ndarray, box_length: float, vectors: np.ndarray,
                  weights: np.ndarray | None = None) -> np.ndarray:
-    """sum_j w_j exp(-2 pi i n.r_j / L) for each integer vector n of ``vectors``.
+    """sum_j w_j exp(-2 pi i n.r_j / L) for each integer vector n of ``vectors``, in blocks of
+    spheres: the exponentials of each (n_x, n_y) pair times those of every n_z, summed by a
+    matrix product.
 
     Args:
         position: (N, 3).
@@ -52,28 +72,29 @@ def fourier_sums(position: np.ndarray, box_length: float, vectors: np.ndarray,
         (m,) complex, or (m, c) with weights of shape (N, c)."""
     vectors = np.asarray(vectors, dtype=np.int64)
     n_max = int(np.abs(vectors).max())
-    phase = np.exp(-2j * np.pi * np.asarray(position, dtype=np.float64) / box_length)  # (N, 3)
-    powers = [np.empty((2 * n_max + 1, len(position)), dtype=np.complex128) for _ in range(3)]
-    for a in range(3):
-        p = powers[a]
-        p[n_max] = 1.0
-        for m in range(1, n_max + 1):
-            p[n_max + m] = p[n_max + m - 1] * phase[:, a]
-        p[:n_max] = np.conj(p[n_max + 1:][::-1])
     w = None if weights is None else np.asarray(weights, dtype=np.float64)
-    columns = 1 if w is None or w.ndim == 1 else w.shape[1]
-    out = np.empty((len(vectors), columns), dtype=np.complex128)
-    pairs: dict[tuple[int, int], list[int]] = {}
-    for i, (nx, ny, _) in enumerate(vectors):
-        pairs.setdefault((int(nx), int(ny)), []).append(i)
-    for (nx, ny), rows in pairs.items():
-        xy = powers[0][n_max + nx] * powers[1][n_max + ny]
-        z = powers[2][n_max + vectors[rows, 2]]                 # (r, N)
+    squeeze = w is None or w.ndim == 1
+    if w is not None and w.ndim == 1:
+        w = w[:, None]
+    columns = 1 if w is None else w.shape[1]
+    pairs = sorted({(int(a), int(b)) for a, b, _ in vectors})
+    pair_index = {p: i for i, p in enumerate(pairs)}
+    px = np.array([p[0] for p in pairs]) + n_max
+    py = np.array([p[1] for p in pairs]) + n_max
+    total = np.zeros((len(pairs), 2 * n_max + 1, columns), dtype=np.complex128)
+    for start in range(0, len(position), CHUNK):
+        powers = _axis_powers(position[start:start + CHUNK], box_length, n_max)
+        xy = powers[0, px] * powers[1, py]                                   # (pairs, b)
+        z = powers[2]                                                        # (2 n_max + 1, b)
         if w is None:
-            out[rows, 0] = z @ xy
+            total[:, :, 0] += xy @ z.T
         else:
-            out[rows] = z @ (xy[:, None] * (w if w.ndim == 2 else w[:, None]))
-    return out[:, 0] if w is None or w.ndim == 1 else out
+            wb = w[start:start + CHUNK].astype(np.float32)
+            for c in range(columns):
+                total[:, :, c] += (xy * wb[:, c]) @ z.T
+    rows = [pair_index[(int(a), int(b))] for a, b, _ in vectors]
+    out = total[rows, vectors[:, 2] + n_max]                                 # (m, columns)
+    return out[:, 0] if squeeze else out
 
 
 def small_k(position: np.ndarray, box_length: float, n_max: int = 3) -> tuple[np.ndarray, np.ndarray]:
