@@ -305,3 +305,38 @@ assert not loaded, loaded
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_flow_colourings_and_the_thermal_caption():
+    """colouring = "flow_speed": spheres in the fast layer of a shear flow are coloured from the
+    top of the map, those where the flow vanishes from the bottom; "vorticity" the other way
+    round (the vorticity is largest where the flow changes sign); the caption says R/T (thermal)
+    when it is given."""
+    from granular.render.caption import FrameInfo, caption_lines
+    from granular.render.colour import lookup_table
+    from granular.render.renderer import Renderer
+    from granular.render.settings import RenderSettings
+    from granular.state import State
+
+    n, L, U = 20000, 30.0, 2.0
+    rng = np.random.default_rng(8)
+    x = _ideal_gas(n, L, 9)
+    v = rng.normal(scale=0.3, size=(n, 3))
+    v[:, 0] += U * np.sin(2 * np.pi * x[:, 1] / L)
+    state = State.from_numpy(x, v, rng.normal(size=(n, 3)), L, 0.4)
+    phase = np.mod(x[:, 1] / L, 1.0)
+    fast = np.abs(phase - 0.25) < 0.03          # u_x = +U
+    still = np.abs(phase - 0.5) < 0.03          # u_x = 0, the largest |du/dy|
+    for colouring, top, bottom in (("flow_speed", fast, still), ("vorticity", still, fast)):
+        settings = RenderSettings(width=64, height=48, movie=False, colouring=colouring, colour_range=1.0 if
+                                  colouring == "flow_speed" else 1.5)
+        r = Renderer(settings, n, L)
+        r.render(state)
+        c = r.particle_colours()
+        lut = lookup_table(settings.resolved_colour_map)
+        index = np.argmin(((c[:, None, :] - lut[None, :, :]) ** 2).sum(-1), axis=1)
+        assert np.median(index[top]) > 200 and np.median(index[bottom]) < 100, (colouring, np.median(index[top]),
+                                                                                  np.median(index[bottom]))
+    info = FrameInfo(1.0, 2.0, 0.5, 0.1, 0.57, ratio_thermal=0.52)
+    assert caption_lines(info)[2].startswith("R/T (thermal) = 0.5200")
+    assert caption_lines(FrameInfo(1.0, 2.0, 0.5, 0.1, 0.57))[2].startswith("R/T = 0.2000")

@@ -36,6 +36,7 @@ class FrameInfo:
     ratio_theory: float
     title: str = ""
     history: list[tuple[float, float, float]] = field(default_factory=list)  # (t, T, R) so far
+    ratio_thermal: float | None = None  # R/T of the thermal temperatures (about the local flow), where known
 
 
 @functools.lru_cache(maxsize=16)
@@ -73,7 +74,8 @@ def caption_lines(info: FrameInfo) -> list[str]:
     return [
         f"t = {_fmt(info.time)}     {info.collisions_per_particle:.2f} collisions per particle",
         f"T = {_fmt(T)}     R = {_fmt(R)}",
-        f"R/T = {ratio:.4f}     theory {_fmt(info.ratio_theory)}",
+        (f"R/T = {ratio:.4f}" if info.ratio_thermal is None else f"R/T (thermal) = {info.ratio_thermal:.4f}")
+        + f"     theory {_fmt(info.ratio_theory)}",
     ]
 
 

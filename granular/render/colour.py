@@ -23,6 +23,8 @@ LABELS = {
     "rotational_energy": "E_rot / \u27e8E_rot\u27e9",
     "spin_view": "\u03c9 \u00b7 view / \u03c9_rms  (+: counter-clockwise)",
     "density": "local density / mean",
+    "flow_speed": "|u| / \u221aT  (local flow)",
+    "vorticity": "|\u2207\u00d7u| / rms  (local vorticity)",
 }
 MIN_VALUE = 0.25  # brightness of a sphere that does not spin
 

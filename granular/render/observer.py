@@ -39,6 +39,17 @@ def movie_trigger(settings: RenderSettings, scene) -> Trigger:
     return LogSpacedTime(settings.first_time * tau, settings.frames_per_decade)
 
 
+def thermal_ratio(sim) -> float | None:
+    """R/T of the thermal temperatures for the caption, where the scene asks for them
+    (``[log] thermal`` or ``[analysis]``); else None (nothing computed)."""
+    scene = sim.scene
+    if not (getattr(scene.log, "thermal", False) or getattr(scene, "analysis", None) is not None):
+        return None
+    from ..observers.energy_log import thermal_row
+
+    return float(thermal_row(sim)["temperature_ratio_thermal"])
+
+
 class FrameObserver(Observer):
     """Renders a frame when its movie schedule fires and a still at each of ``still_times``."""
 
@@ -61,7 +72,8 @@ class FrameObserver(Observer):
         return FrameInfo(time=obs["time"], collisions_per_particle=obs["collisions_per_particle"],
                          temperature_translational=obs["temperature_translational"],
                          temperature_rotational=obs["temperature_rotational"],
-                         ratio_theory=sim.ratio_theory, title=self.title, history=self.history)
+                         ratio_theory=sim.ratio_theory, title=self.title, history=self.history,
+                         ratio_thermal=thermal_ratio(sim))
 
     def observe(self, sim) -> None:
         state = sim.state

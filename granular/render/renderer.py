@@ -14,6 +14,7 @@ import taichi as ti
 from . import kernels
 from .camera import Camera, make_camera
 from .colour import lookup_table
+from .flow_colour import FLOW_COLOURINGS, flow_values
 from .settings import COLOURINGS, RenderSettings
 from ..state import State
 
@@ -36,6 +37,9 @@ class Renderer:
         self.lut = ti.Vector.ndarray(3, ti.f32, shape=256)
         self.lut.from_numpy(lookup_table(settings.resolved_colour_map))
         self.mode = COLOURINGS.index(settings.colouring)
+        self.flow = settings.colouring in FLOW_COLOURINGS
+        if self.flow:  # a per-sphere scalar from the host, coloured as the density is
+            self.mode = COLOURINGS.index("density")
         if settings.colouring == "density":
             self.cells = max(3, int(self.box_length / settings.density_cell))
             self.counts = ti.ndarray(ti.i32, shape=self.cells**3)
@@ -43,7 +47,7 @@ class Renderer:
         else:
             self.cells = 0
             self.counts = ti.ndarray(ti.i32, shape=1)
-            self.density = ti.ndarray(ti.f32, shape=1)
+            self.density = ti.ndarray(ti.f32, shape=n if self.flow else 1)
         self._no_orientation = ti.Vector.ndarray(4, ti.f64, shape=1)
         slab = np.zeros(4)
         if settings.slab_thickness is not None:
@@ -65,6 +69,9 @@ class Renderer:
         self.cam[:] = self.camera.to_array(L, s.depth_cue)
         if self.cells:
             kernels.cell_density(state.position, L, self.cells, self.counts, self.density)
+        if self.flow:
+            self.density.from_numpy(flow_values(s.colouring, state.wrapped_position(), state.physical_velocity(),
+                                                state.physical_spin(), L, state.inertia_factor))
         kernels.colour_particles(state.spin, self.mode, self.cam, s.resolved_colour_range, self.lut,
                                  self.density, self.scratch, self.colour)
         kernels.splat(state.position, L, self.cam, self.slab, self.key, self.serial_splat)

@@ -165,8 +165,14 @@ def run(args) -> int:
                 else:
                     history.append((t, T, R))
                 s = float(np.interp(t, *cpp)) if cpp is not None else 2.0 * steps[index] / len(r)
+                thermal = None
+                if scene is not None and (scene.log.thermal or scene.analysis is not None):
+                    from ..analysis.fields import grid_cells, thermal_scalars
+
+                    thermal = thermal_scalars(np.mod(r, L), v, w, L, k,
+                                              grid_cells(len(r), L))["temperature_ratio_thermal"]
                 info = FrameInfo(t, s, T, R, ratio, title=scene_title(scene) if scene else path.stem,
-                                 history=history)
+                                 history=history, ratio_thermal=thermal)
                 frame = compose(renderer.render(state, index), settings, info)
                 last = frame
                 if args.stills:

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 from ..schema import SceneError, param
 
-COLOURINGS = ("spin_direction", "spin_magnitude", "rotational_energy", "spin_view", "density", "uniform")
+COLOURINGS = ("spin_direction", "spin_magnitude", "rotational_energy", "spin_view", "density", "uniform",
+              "flow_speed", "vorticity")
 SCHEDULES = ("log_time", "collisions")
 COLOUR_MAPS = ("viridis", "magma", "inferno", "plasma", "cividis", "coolwarm", "RdBu_r", "turbo")
 
@@ -23,8 +24,10 @@ DEFAULT_COLOUR_RANGE = {
     "spin_view": 2.5,           # w . view / w_rms in [-2.5, 2.5]
     "density": 3.0,             # local density / mean in [0, 3]
     "uniform": 1.0,
+    "flow_speed": 1.0,          # |u| / sqrt(T) of the sphere's cell in [0, 1]
+    "vorticity": 3.0,           # |curl u| / its rms over the cells in [0, 3]
 }
-DEFAULT_COLOUR_MAP = {"spin_view": "coolwarm", "density": "inferno"}
+DEFAULT_COLOUR_MAP = {"spin_view": "coolwarm", "density": "inferno", "vorticity": "magma"}
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,9 @@ class RenderSettings:
     # -- what is drawn
     colouring: str = param("spin_direction", choices=COLOURINGS,
                            doc="in that order: spin direction (brightness |w| / w_rms), |w| / w_rms, "
-                               "E_rot / <E_rot>, w . view / w_rms, local density, one colour")
+                               "E_rot / <E_rot>, w . view / w_rms, local density, one colour, local flow speed "
+                               "|u| / sqrt(T), local vorticity |curl u| / rms (cells of [analysis], "
+                               "docs/clustering.md)")
     colour_map: str | None = param(None, choices=COLOUR_MAPS, doc="for the colour-map colourings")
     colour_range: float | None = param(None, lo=0.0, lo_open=True,
                                        doc="upper end of the colour scale (relative to rms/mean)")
