@@ -92,6 +92,23 @@ class Recorder(Observer):
                                                                   st.box_length)
         for k, v in row.items():
             self.rows.setdefault(k, []).append(float(v))
+        if st.has_positions and getattr(sim.scene, "analysis", None) is not None:
+            self._analyse(sim)
+
+    def _analyse(self, sim) -> None:
+        """A scene with [analysis] (the clustering section): its scalars as ``analysis/<name>``
+        rows, and the radial S(k) (``structure_factor``, with ``structure_factor_k`` once)."""
+        from ..analysis.frame import analyse_frame
+
+        st = sim.state
+        result = analyse_frame(st.wrapped_position(), st.physical_velocity(), st.physical_spin(), st.box_length,
+                               st.inertia_factor, sim.scene.analysis)
+        for k, v in result.scalars.items():
+            self.rows.setdefault(f"analysis/{k}", []).append(float(v))
+        sf = result.groups.get("structure_factor")
+        if sf is not None:
+            self.rows["structure_factor_k"] = [float(x) for x in sf.axes["k"]]
+            self.rows.setdefault("structure_factor", []).append([float(x) for x in sf.values["value"]])
 
 
 def run_job(job: Job) -> dict:
