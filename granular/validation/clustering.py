@@ -33,9 +33,12 @@ def jobs(quick: bool) -> list[Job]:
     out = []
     phis, n, seeds, run = ((0.2, 0.3), 864, 1, 10.0) if quick else ((0.1, 0.2, 0.3, 0.4), 2048, 2, 20.0)
     for phi in phis:
+        # a denser fluid takes longer to forget the start lattice: 10 collisions per particle leave
+        # phi = 0.4 with a lattice peak (S = 2.7 against 1.8), 40 do not
+        melt = 10.0 if phi <= 0.3 else 40.0
         for seed in range(1, seeds + 1):
             text = scene_text(n, phi, 1.0, -1.0, seed=seed, until=f"until_collisions_per_particle = {run}",
-                              melt=10.0) + "\n[log]\ncumulants = false\n[analysis]\n" \
+                              melt=melt) + "\n[log]\ncumulants = false\n[analysis]\n" \
                 "every_collisions_per_particle = 1.0\nwhat = [\"structure_factor\"]\n"
             out.append(Job("clustering", f"sk phi={phi:g}", seed, text, every_collisions=1.0,
                            params={"kind": "structure_factor", "phi": phi, "n": n}))
