@@ -340,3 +340,22 @@ def test_flow_colourings_and_the_thermal_caption():
     info = FrameInfo(1.0, 2.0, 0.5, 0.1, 0.57, ratio_thermal=0.52)
     assert caption_lines(info)[2].startswith("R/T (thermal) = 0.5200")
     assert caption_lines(FrameInfo(1.0, 2.0, 0.5, 0.1, 0.57))[2].startswith("R/T = 0.2000")
+
+
+def test_onset_fit_and_growth_rate():
+    """The validation's onset fit gives back the theory's L_c from the theory's rates, and the
+    growth-rate fit the slope of an exponential in its linear window."""
+    from granular.analysis.instability import critical_length, shear_rate
+    from granular.validation.clustering import fit_onset, growth_rate
+
+    Lc = critical_length(0.9, 0.0, 0.4, 0.1)
+    assert Lc == pytest.approx(17.2, abs=0.1)  # docs/model.md quotes L_c ~ 17 here
+    assert shear_rate(0.9, 0.0, 0.4, 0.1, Lc) == pytest.approx(0.0, abs=1e-12)
+    L = np.array([1.3, 1.7, 2.2]) * Lc
+    rates = np.array([2 * shear_rate(0.9, 0.0, 0.4, 0.1, x) for x in L])
+    fitted, error = fit_onset(L, rates, np.full(3, 0.005))
+    assert fitted == pytest.approx(Lc, rel=1e-9) and 0 < error < 2
+    s = np.arange(0.0, 60.0)
+    energy = np.exp(0.1 * s)
+    rate, err = growth_rate(s, energy, n=10**6)
+    assert rate == pytest.approx(0.1, rel=1e-9)
