@@ -20,7 +20,7 @@ from typing import Callable
 from .._version import __version__
 from ..machine import describe
 from ..runner import Cluster, ClusterError, Runner
-from . import driven, engines, figures, non_gaussian, rates, ratio
+from . import clustering, driven, engines, figures, non_gaussian, rates, ratio
 from .jobs import Job, run_job
 
 
@@ -41,6 +41,7 @@ SECTIONS = (
     Section("engines", engines.jobs, engines.report, 0.2),
     Section("driven", driven.steady_jobs, driven.steady_report, 3.0),
     Section("mpemba", driven.mpemba_jobs, driven.mpemba_report, 1.5),
+    Section("clustering", clustering.jobs, clustering.report, 1.0),
 )
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 

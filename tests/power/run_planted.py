@@ -41,6 +41,8 @@ FILES = {
     "movie_channels": ["test_render.py"],
     "movie_frame_order": ["test_render.py"],
     "kick_variance": ["test_forcing.py"],
+    "thermal_with_flow": ["test_analysis.py"],
+    "structure_factor_norm": ["test_analysis.py"],
 }
 
 
