@@ -294,3 +294,100 @@ def test_the_shipped_sweeps_are_valid():
     for path in shipped:
         sweep = load_sweep(path)
         assert sweep.points and sweep.plot is not None
+
+
+def _drawn(monkeypatch, out: Path, sweep, table: list[dict]) -> list:
+    """write_plot's figure, caught as it is saved: per panel, each error-bar line as
+    (label, x, y, yerr) and each dashed reference line as (label, x, y)."""
+    import matplotlib.figure
+    from matplotlib.container import ErrorbarContainer
+
+    from granular.sweep.table import write_plot
+
+    caught, save = [], matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda self, *a, **k: (caught.append(self), save(self, *a, **k))[1])
+    assert write_plot(out, sweep, table) == out / "plot.png" and (out / "plot.png").is_file()
+    panels = []
+    for ax in caught[0].axes:
+        bars = []
+        for c in ax.containers:
+            assert isinstance(c, ErrorbarContainer)
+            x, y = c.lines[0].get_xydata().T
+            yerr = (np.array([s[1, 1] - s[0, 1] for s in c.lines[2][0].get_segments()]) / 2
+                    if c.lines[2] else np.zeros_like(y))
+            bars.append((c.get_label(), x, y, yerr))
+        refs = [(ln.get_label(), *ln.get_xydata().T) for ln in ax.lines if ln.get_linestyle() == "--"]
+        panels.append((ax.get_ylabel(), bars, refs))
+    return panels
+
+
+def _expected(records: list[dict], x_key: str, line_key: str, field: str) -> dict:
+    """{line value: (x, mean, standard error)} over seeds, from per-run records, by numpy."""
+    out = {}
+    for line in sorted({r[line_key] for r in records}):
+        xs = np.array(sorted({r[x_key] for r in records if r[line_key] == line}), dtype=float)
+        values = [np.array([r[field] for r in records if r[line_key] == line and r[x_key] == x]) for x in xs]
+        out[line] = (xs, np.array([v.mean() for v in values]),
+                     np.array([v.std(ddof=1) / np.sqrt(len(v)) for v in values]))
+    return out
+
+
+def test_the_plot_draws_the_mean_and_standard_error_over_seeds(tmp_path, monkeypatch):
+    """write_plot on a synthetic table (3 x 2 points, 4 seeds each, values spread widely):
+    every plotted point is the numpy mean of its seeds and every error bar their standard
+    error (to 1e-12), every reference line the mean of the reference; one seed left out of
+    a mean moves it by a standard error or more, and fails."""
+    from granular.sweep.table import rows
+
+    (tmp_path / "tiny.toml").write_text(scene_text(n=300, phi=0.1, e=0.8, beta=0.0))
+    (tmp_path / "sweep.toml").write_text('scene = "tiny.toml"\n[grid]\n"collision.normal_restitution" = [0.5, 0.7, 0.9]\n'
+                                         '"collision.tangential_restitution" = [-0.5, 0.5]\n"system.seed" = [1, 2, 3, 4]\n'
+                                         '[plot]\ny = ["ratio", "temperature_translational"]\n'
+                                         'x = "collision.normal_restitution"\nreference = "ratio_theory"\n')
+    sweep = load_sweep(tmp_path / "sweep.toml")
+    rng = np.random.default_rng(7)
+    summaries, records = {}, []
+    for point in sweep.points:
+        e, beta, seed = point.values.values()
+        summary = {"ratio": float(3 + beta + rng.normal(scale=0.5)), "temperature_translational": float(rng.lognormal()),
+                   "ratio_theory": float(2 + e + rng.normal(scale=0.1))}
+        summaries[point.id] = summary
+        records.append({"e": e, "beta": beta, **summary})
+    panels = _drawn(monkeypatch, tmp_path, sweep, rows(sweep, summaries, {}))
+    assert [p[0] for p in panels] == ["ratio", "temperature_translational"]
+    reference = _expected(records, "e", "beta", "ratio_theory")
+    for field, bars, refs in panels:
+        expected = _expected(records, "e", "beta", field)
+        assert len(bars) == len(expected) == 2
+        for (label, x, y, yerr), beta in zip(bars, sorted(expected)):
+            assert label == f"tangential_restitution = {beta}"
+            ex, mean, sem = expected[beta]
+            assert np.array_equal(x, ex) and np.allclose(y, mean, rtol=1e-12) and np.allclose(yerr, sem, rtol=1e-9)
+        if field == "ratio":
+            assert len(refs) == 2
+            for (label, x, y), beta in zip(refs, sorted(reference)):
+                assert np.array_equal(x, reference[beta][0]) and np.allclose(y, reference[beta][1], rtol=1e-12)
+
+
+def test_the_plot_of_a_real_sweep_is_its_runs_summaries(local_sweep, tmp_path, monkeypatch):
+    """The plot of the 2 x 2 sweep above, drawn again from its results.csv: the points and error
+    bars are the mean and standard error over the two seeds of the runs' own summary.json
+    (runs/*/summary.json, the raw records), the dashed line the mean of ratio_theory."""
+    path, out, _ = local_sweep
+    sweep = load_sweep(path)
+    table = [{k: ("" if k == "error" and not isinstance(v, str) else v) for k, v in row.items()}
+             for row in read_csv(out / "results.csv").to_dict("records")]
+    records = []
+    for row in table:
+        summary = json.loads((out / row["run"] / "summary.json").read_text())
+        records.append({"beta": row["collision.tangential_restitution"], "line": 0, **flatten(summary)})
+    panels = _drawn(monkeypatch, tmp_path, sweep, table)
+    for field, bars, refs in panels:
+        (label, x, y, yerr), = bars
+        ex, mean, sem = _expected(records, "beta", "line", field)[0]
+        assert np.array_equal(x, ex) and np.allclose(y, mean, rtol=1e-12) and np.allclose(yerr, sem, rtol=1e-9)
+        assert np.all(sem > 0)
+        if field == "ratio":
+            (_, rx, ry), = refs
+            assert np.allclose(ry, _expected(records, "beta", "line", "ratio_theory")[0][1], rtol=1e-12)

@@ -84,6 +84,15 @@ def read_table(path: Path):
                                                                                 na_values=[""])
 
 
+def seed_mean_error(values: list[float]) -> tuple[float, float]:
+    """Mean of one point's values over seeds and its standard error (0 for a single value)."""
+    import numpy as np
+
+    mean = float(np.mean(values))
+    sem = float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
+    return mean, sem
+
+
 def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
     """``plot.png``: each ``[plot] y`` against ``x``, a line per combination of the other grid
     keys, the mean over ``over`` with its standard error as error bars, and ``reference`` (its
@@ -119,14 +128,12 @@ def write_plot(out: Path, sweep, table: list[dict]) -> Path | None:
             ax.text(0.5, 0.5, f"no values of {y}", ha="center", va="center", transform=ax.transAxes)
         for line, by_x in sorted(lines.items()):
             xs = sorted(by_x)
-            mean = np.array([np.mean(by_x[x]) for x in xs])
-            sem = np.array([np.std(by_x[x], ddof=1) / math.sqrt(len(by_x[x])) if len(by_x[x]) > 1 else 0.0
-                            for x in xs])
+            mean, sem = (np.array(a) for a in zip(*(seed_mean_error(by_x[x]) for x in xs)))
             label = ", ".join(f"{k.split('.', 1)[1]} = {v}" for k, v in zip(others, line)) or y
             drawn = ax.errorbar(xs, mean, yerr=sem if plot.over else None, marker="o", capsize=3, label=label)
             if line in reference:
                 rx = sorted(reference[line])
-                ax.plot(rx, [np.mean(reference[line][x]) for x in rx], ls="--", color=drawn[0].get_color(),
+                ax.plot(rx, [seed_mean_error(reference[line][x])[0] for x in rx], ls="--", color=drawn[0].get_color(),
                         alpha=0.7, label=f"{plot.reference}" + (f" ({label})" if others else ""))
         ax.set_xlabel(plot.x)
         ax.set_ylabel(y)
