@@ -65,11 +65,21 @@ CASES = {
 }
 
 
+_RUNS: dict = {}
+
+
+def _section_runs(name: str) -> tuple[list, list[dict]]:
+    """The jobs of a section's miniature and their results, run once per test session."""
+    if name not in _RUNS:
+        jobs = CASES[name][1]()
+        _RUNS[name] = jobs, [run_job(j) for j in jobs]
+    return _RUNS[name]
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_each_section_runs_and_reports(name, tmp_path):
     section = next(s for s in SECTIONS if s.name == name)
-    jobs = CASES[name][1]()
-    results = [run_job(j) for j in jobs]
+    jobs, results = _section_runs(name)
     for r in results:
         assert r["error"] is None
         spinless = not np.any(r["rows"]["temperature_rotational"])
@@ -103,3 +113,220 @@ def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys):
         main(["validate", "--section", "figurse", "--out", str(tmp_path / "v")])
     assert exc.value.code == 2
     assert not (tmp_path / "v").exists()
+
+
+# --------------------------------------------------------------------------- the reported numbers
+def _tables(markdown: str) -> list[list[list[str]]]:
+    """The Markdown tables of a report, each as its rows of cells (header and rule dropped)."""
+    tables, current = [], None
+    for line in markdown.splitlines() + [""]:
+        if line.startswith("|"):
+            current = (current or []) + [[c.strip() for c in line.strip().strip("|").split("|")]]
+        elif current is not None:
+            tables.append(current[2:])
+            current = None
+    return tables
+
+
+def _tolerance(number: str) -> float:
+    """Half a unit of the last digit printed (a little more, for the rounding of the mean)."""
+    mantissa, _, exponent = number.partition("e")
+    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
+    return 0.51 * 10.0 ** (int(exponent or 0) - decimals)
+
+
+def _same(cell: str, mean: float, err: float | None = None) -> None:
+    """A printed 'mean +- error' (or a bare number at the start of the cell) is ``mean`` and
+    ``err`` to the digits printed."""
+    parts = cell.split(" +- ")
+    m = parts[0].split()[0]
+    assert abs(float(m) - mean) <= _tolerance(m), (cell, mean, err)
+    if err is not None:
+        e = parts[1].split()[0]
+        assert abs(float(e) - err) <= _tolerance(e), (cell, mean, err)
+
+
+def _sem(x: np.ndarray) -> np.ndarray:
+    return np.std(x, axis=0, ddof=1) / math.sqrt(len(x))
+
+
+def _groups(results: list[dict]) -> dict[str, list[dict]]:
+    out: dict = {}
+    for r in results:
+        out.setdefault(r["job"]["group"], []).append(r)
+    return {g: sorted(rs, key=lambda r: r["job"]["seed"]) for g, rs in out.items()}
+
+
+def _records(runs: list[dict], key: str) -> np.ndarray:
+    """(seeds, points) of one record, cut to the shortest run."""
+    length = min(len(r["rows"][key]) for r in runs)
+    return np.array([r["rows"][key][:length] for r in runs], dtype=float)
+
+
+def _expected_enskog(results):
+    rows = []
+    for runs in sorted(_groups(results).values(), key=lambda rs: rs[0]["job"]["params"]["phi"]):
+        phi = runs[0]["job"]["params"]["phi"]
+        s, t, T = (_records(runs, k) for k in ("collisions_per_particle", "time", "temperature_translational"))
+        start = int(np.argmin(np.abs(s[0] - rates.ENSKOG_SKIP)))
+        rate = (s[:, -1] - s[:, start]) / (t[:, -1] - t[:, start])
+        ratio = rate / np.array([4 * 6 * phi / math.pi * (1 - phi / 2) / (1 - phi) ** 3 * math.sqrt(math.pi * T_i.mean())
+                                 for T_i in T])
+        rows.append({2: (rate.mean(), _sem(rate)), 4: (ratio.mean(), _sem(ratio))})
+    return [rows]
+
+
+def _expected_rates(results):
+    from granular import theory
+
+    rows = []
+    for runs in sorted(_groups(results).values(), key=lambda rs: (rs[0]["job"]["params"]["e"],
+                                                                   rs[0]["job"]["params"]["beta"])):
+        p = runs[0]["job"]["params"]
+        s, t, T, R = (_records(runs, k) for k in ("collisions_per_particle", "time", "temperature_translational",
+                                                   "temperature_rotational"))
+        slope_s = theory.rate_matrix(p["e"], p["beta"], 0.4) @ np.ones(2)
+        slope_t = theory.initial_rates(p["e"], p["beta"], 0.4, p["phi"], 1.0)
+        fitted = []
+        for i in range(len(runs)):
+            curves_s = theory.temperatures_vs_collisions(s[i], p["e"], p["beta"], 0.4, 1.0, 1.0)
+            curves_t = theory.temperatures_vs_time(t[i], p["e"], p["beta"], 0.4, p["phi"], 1.0, 1.0)
+            seed = []
+            for x, curves, slopes in ((s[i], curves_s, slope_s), (t[i], curves_t, slope_t)):
+                for y, curve, slope in zip((T[i], R[i]), curves, slopes):
+                    residual = y - 1 - (curve - 1 - slope * x)      # the curvature from the theory, one slope fitted
+                    seed.append(np.linalg.lstsq(x[:, None], residual, rcond=None)[0][0])
+            fitted.append(seed)
+        fitted = np.array(fitted)
+        rows.append({col: (fitted[:, j].mean(), _sem(fitted[:, j])) for j, col in enumerate((2, 4, 6, 8))})
+    return [rows]
+
+
+def _window_means(runs, keys, window_of):
+    s = _records(runs, "collisions_per_particle")
+    window = window_of(s)
+    out = {k: _records(runs, k)[:, window].mean(axis=1) for k in keys}
+    out["ratio"] = (_records(runs, "temperature_rotational") / _records(runs, "temperature_translational"))[:, window].mean(axis=1)
+    out["b"] = 1.8 * (out["spin_velocity_alignment"] - (1 + out["cumulant_a11"]) / 3)
+    return out
+
+
+NAMES = ("cumulant_a20", "cumulant_a02", "cumulant_a11", "spin_velocity_alignment", "b")
+
+
+def _expected_ratio(results):
+    from granular import theory
+
+    groups = _groups(results)
+    points = sorted({(rs[0]["job"]["params"]["e"], rs[0]["job"]["params"]["beta"]) for rs in groups.values()})
+    ratio_rows, cumulant_rows = [], []
+    for e, beta in points:
+        row, crow = {}, {}
+        for j, engine in enumerate(("edmd", "dsmc")):
+            runs = groups.get(ratio.group_name(e, beta, engine))
+            if runs is None:
+                continue
+            p = runs[0]["job"]["params"]
+            m = _window_means(runs, NAMES[:4], lambda s: s[0] >= min(p["settle"], 0.75 * s[0, -1]) - 1e-9)
+            row[2 + j] = (m["ratio"].mean(), _sem(m["ratio"]))
+            sonine = np.mean([theory.sonine_ratio(e, beta, ratio.K, *x) for x in
+                              zip(m["cumulant_a20"], m["cumulant_a11"], m["b"])])
+            row[7 + 2 * j] = (sonine, None)
+            for c, name in enumerate(NAMES):
+                crow[(2 + c, j)] = (m[name].mean(), _sem(m[name]))
+        ratio_rows.append(row)
+        cumulant_rows.append(crow)
+    return [ratio_rows, cumulant_rows]
+
+
+def _expected_cumulants(results):
+    from granular import theory
+
+    rows = []
+    for engine in ("edmd", "dsmc"):
+        runs = _groups(results).get(engine)
+        if runs is None:
+            continue
+        m = _window_means(runs, NAMES[:4], lambda s: s[0] >= 0.75 * s[0, -1])
+        row = {3: (m["ratio"].mean(), _sem(m["ratio"])),
+               5: (np.mean([theory.sonine_ratio(0.4, -0.6, 0.4, *x)
+                            for x in zip(m["cumulant_a20"], m["cumulant_a11"], m["b"])]), None)}
+        row.update({7 + c: (m[name].mean(), _sem(m[name])) for c, name in enumerate(NAMES)})
+        rows.append(row)
+    return [rows]
+
+
+def _expected_engines(results):
+    groups = _groups(results)
+    T_ref = _records(groups["edmd"], "temperature_translational")
+    rows = []
+    for label, _ in engines.ENGINES:
+        runs = groups[label]
+        T = _records(runs, "temperature_translational")
+        ratio_ = _records(runs, "temperature_rotational") / T
+        end = min(T.shape[1], T_ref.shape[1]) - 1
+        paired = np.abs(T[:, :end + 1] / T_ref[:, :end + 1] - 1).max()   # the same seeds in the same order
+        rows.append({2: (T[:, end].mean(), _sem(T[:, end])), 3: (ratio_[:, end].mean(), _sem(ratio_[:, end])),
+                     4: (paired, None)})
+    return [rows]
+
+
+def _expected_figures(results):
+    from granular import theory
+    from granular.scene import load_scene_text
+
+    rows = []
+    for name in figures.SCENES:
+        runs = _groups(results).get(name)
+        if runs is None:
+            continue
+        job = runs[0]["job"]
+        scene = load_scene_text(job["scene_toml"], name, list(job["overrides"]))
+        c, sy = scene.collision, scene.system
+        unit = theory.coefficients(c.normal_restitution, c.tangential_restitution, sy.inertia_factor,
+                                   sy.packing_fraction).G * math.sqrt(scene.initial.temperature_translational)
+        t, T, R = (_records(runs, k) for k in ("time", "temperature_translational", "temperature_rotational"))
+        tau = unit * t[0]
+        keep = tau > 0
+        tau, T, R = tau[keep], T[:, keep], R[:, keep]
+        fit = tau >= tau[-1] / 10 ** 1.5
+        exponent = np.array([np.polyfit(np.log(tau[fit]), np.log(T_i[fit]), 1)[0] for T_i in T])
+        amplitude = np.array([np.exp(np.mean(np.log(T_i[fit] * tau[fit] ** 2))) for T_i in T])
+        plateau = (R / T)[:, tau >= tau[-1] / 10].mean(axis=1)
+        rows.append({2: (exponent.mean(), _sem(exponent)), 4: (amplitude.mean(), _sem(amplitude)),
+                     7: (plateau.mean(), _sem(plateau))})
+    return [None, rows]    # the first table (homogeneity) holds no ensemble means
+
+
+EXPECTED = {"enskog": _expected_enskog, "initial_rates": _expected_rates, "ratio": _expected_ratio,
+            "cumulants": _expected_cumulants, "engines": _expected_engines, "figures": _expected_figures}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_each_section_reports_the_means_of_its_runs(name, tmp_path):
+    """Every ensemble number in each section's tables (means over seeds with their standard
+    errors, fitted slopes, window means, paired deviations) against the same quantities
+    computed here by numpy from the runs' raw records (the rows of each seed), to the digits
+    printed. With two seeds a mean over all seeds but the last moves by one standard error,
+    which the printed digits resolve (tests/power plant validation_mean)."""
+    section = next(s for s in SECTIONS if s.name == name)
+    jobs, results = _section_runs(name)
+    markdown, _ = section.report(results, len(jobs), tmp_path)
+    tables = [t for t in _tables(markdown)]
+    expected = EXPECTED[name]([r for r in results if r["error"] is None])
+    assert len(tables) == len(expected)
+    checked = 0
+    for table, rows in zip(tables, expected):
+        if rows is None:
+            continue
+        assert len(table) == len(rows)
+        for cells, row in zip(table, rows):
+            for col, (mean, err) in row.items():
+                if isinstance(col, tuple):        # 'edmd / dsmc' in one cell
+                    col, which = col
+                    cell = cells[col].split(" / ")[which]
+                else:
+                    cell = cells[col]
+                _same(cell, mean, err)
+                checked += 1
+    assert checked >= 3

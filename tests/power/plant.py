@@ -24,7 +24,12 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
 - ``orientation_stepped``: stepped turns orientations the wrong way;
 - ``movie_channels``: movies are written in BGR order;
-- ``movie_frame_order``: movie frames are written in swapped pairs.
+- ``movie_frame_order``: movie frames are written in swapped pairs;
+- ``sonine_a20``: the coefficient of a20 in the first Sonine factor 5 % too large
+  (3/16 -> 1.05 * 3/16 in theory.sonine_factors, so in the Sonine rates, matrix and ratio);
+- ``sweep_plot_mean``: the sweep plot's mean over all seeds but the last (sweep/table.py);
+- ``validation_mean``: every validate section's ensemble mean over all seeds but the last
+  (validation/ensemble.mean_error, in each section that calls it).
 """
 
 
@@ -48,6 +53,7 @@ TANGENTIAL_ERROR = 0.02
 CONTACT_VALUE_ERROR = 0.02
 COOLING_RATE_ERROR = 0.03
 DROP_EVERY = 1000
+SONINE_ERROR = 0.05
 
 _resolve = granular.collision.resolve
 _contact_time = granular.motion.contact_time
@@ -246,6 +252,56 @@ def plant_movie_frame_order() -> None:
     MovieWriter.write, MovieWriter.close = write_swapped, close_flushing
 
 
+def plant_sonine_a20() -> None:
+    th = granular.theory
+    factors = th.sonine_factors
+
+    def larger_a20(cumulant_a20, cumulant_a11=0.0, sonine_b=0.0):
+        p1, p2, pw = factors(cumulant_a20, cumulant_a11, sonine_b)
+        return p1 + SONINE_ERROR * 3.0 * cumulant_a20 / 16.0, p2, pw
+
+    th.sonine_factors = larger_a20
+
+
+def _all_but_last_seed(mean_error):
+    """``mean_error`` with the mean taken over all seeds but the last (the error unchanged)."""
+    def planted(values, axis=0):
+        mean, err = mean_error(values, axis)
+        a = np.asarray(values, dtype=float)
+        n = a.shape[axis]
+        if n > 1:
+            mean = np.take(a, np.arange(n - 1), axis=axis).mean(axis=axis)
+        return mean, err
+    return planted
+
+
+def plant_sweep_plot_mean() -> None:
+    import granular.sweep.table as table
+
+    true = table.seed_mean_error
+
+    def planted(values):
+        mean, sem = true(values)
+        return (float(np.mean(values[:-1])) if len(values) > 1 else mean), sem
+
+    table.seed_mean_error = planted
+
+
+def plant_validation_mean() -> None:
+    import importlib
+    import pkgutil
+
+    import granular.validation as validation
+    import granular.validation.ensemble as ensemble
+
+    planted = _all_but_last_seed(ensemble.mean_error)
+    ensemble.mean_error = planted
+    for info in pkgutil.iter_modules(validation.__path__):
+        module = importlib.import_module(f"granular.validation.{info.name}")
+        if getattr(module, "mean_error", None) is not None and module is not ensemble:
+            module.mean_error = planted
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -262,6 +318,9 @@ PLANTS = {
     "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),
     "movie_channels": (plant_movie_channels, "movies written in BGR order"),
     "movie_frame_order": (plant_movie_frame_order, "movie frames written in swapped pairs"),
+    "sonine_a20": (plant_sonine_a20, "the a20 coefficient of the first Sonine factor 5 % too large"),
+    "sweep_plot_mean": (plant_sweep_plot_mean, "the sweep plot's mean over all seeds but the last"),
+    "validation_mean": (plant_validation_mean, "validate's ensemble means over all seeds but the last"),
 }
 
 
