@@ -81,3 +81,102 @@ def test_the_full_grid_spans_the_issue_and_quick_is_smaller():
         assert min(ns) == 1_000 and max(ns) == 1_000_000
         assert min(phis) == 0.05 and max(phis) == 0.45
     assert len(throughput_points(QUICK)) < len(points) and QUICK.left_out
+
+
+def _cells(markdown: str, first: str) -> list[list[str]]:
+    """The rows of the report's tables whose first cell is ``first``, as lists of cells."""
+    return [[c.strip() for c in line.strip().strip("|").split("|")] for line in markdown.splitlines()
+            if line.startswith(f"| {first} |")]
+
+
+def test_the_reported_rates_and_ratios_are_those_of_the_repeats(tmp_path, monkeypatch):
+    """bench's aggregation on synthetic repeats (5 per measurement, rates spread by a factor 2):
+    collisions/s and particle-steps/s as the median, min and max over repeats of
+    collisions / wall and steps N / wall; run / bare and on / off as the median (min, max) over
+    repeats k of rate_k / rate_k(other), as bench.json and as the tables of bench.md print
+    them; and the plotted throughput points and their min-max bars. All computed here by numpy
+    from the raw repeats; a ratio or median over all repeats but the last fails."""
+    import matplotlib.figure
+    import numpy as np
+    from matplotlib.container import ErrorbarContainer
+
+    from granular.bench import Measurement, markdown, paired_ratio, throughput_figure
+
+    rng = np.random.default_rng(11)
+    repeats = 5
+
+    def measured(section, engine, n, **kwargs):
+        m = Measurement(section, engine, n, 0.3, **kwargs)
+        m.collisions = [int(x) for x in rng.integers(10_000, 20_000, size=repeats)]
+        m.wall_seconds = list(rng.uniform(0.5, 1.0, size=repeats))
+        m.steps = [int(x) for x in rng.integers(100, 200, size=repeats)] if engine == "stepped" else [0] * repeats
+        m.observations = [0] * repeats if kwargs.get("variant") != "on" else [3] * repeats
+        return m
+
+    throughput = []
+    for engine in ("edmd", "stepped"):
+        for n in (500, 4000):
+            settings = {"grid": "n", "collisions_per_repeat": 100}
+            bare = measured("throughput", engine, n, label=f"{engine} {n}", settings=dict(settings))
+            run = measured("throughput", engine, n, label=f"{engine} {n}", path="run", settings=dict(settings))
+            run.settings["run_over_bare"] = paired_ratio(run.to_json(), bare.to_json())
+            throughput += [bare.to_json(), run.to_json()]
+    features = [measured("features", "edmd", 500, label=v, feature="spins", variant=v).to_json()
+                for v in ("off", "idle", "on")]
+    for m in features:
+        m["relative_to_off"] = paired_ratio(m, features[0])
+    mc = {"cpu": "test", "cores_usable": 2, "cores": 2, "os": "linux", "python": "3", "taichi": "1.7.4", "arch": "x64",
+          "precision": "f64", "load_average_at_start": [1.0]}
+    data = {"command": "granular bench", "status": "complete", "wall_seconds": 60.0, "machine": mc, "timing": "t",
+            "plan": {}, "throughput": {"gas": "g", "measurements": throughput},
+            "features": {"gas": "g", "measurements": features}}
+
+    def stats(values):
+        v = np.array(values, dtype=float)
+        return np.median(v), v.min(), v.max()
+
+    rate = lambda m: np.array(m["collisions"]) / np.array(m["wall_seconds"])
+    for m in throughput + features:
+        assert np.allclose([m["collisions_per_second"][k] for k in ("median", "min", "max")], stats(rate(m)), rtol=1e-12)
+        if m["engine"] == "stepped":
+            ps = np.array(m["steps"]) * m["n"] / np.array(m["wall_seconds"])
+            assert np.allclose([m["particle_steps_per_second"][k] for k in ("median", "min", "max")], stats(ps),
+                               rtol=1e-12)
+    text = markdown(data)
+    rows = _cells(text, "edmd") + _cells(text, "stepped")
+    assert len(rows) == 4
+    by_key = {(m["engine"], m["n"], m.get("path", "bare")): m for m in throughput}
+    fmt = lambda s: f"{s[0] / 1e6:.3f} ({s[1] / 1e6:.3f}-{s[2] / 1e6:.3f})"
+    for cells in rows:
+        bare, run = by_key[cells[0], int(cells[1]), "bare"], by_key[cells[0], int(cells[1]), "run"]
+        assert cells[3] == fmt(stats(rate(bare))) and cells[4] == fmt(stats(rate(run)))
+        assert cells[5] == "{:.3f} ({:.3f}-{:.3f})".format(*stats(rate(run) / rate(bare)))
+        if cells[0] == "stepped":
+            assert cells[6] == fmt(stats(np.array(bare["steps"]) * bare["n"] / np.array(bare["wall_seconds"])))
+    (spins,) = _cells(text, "spins")
+    off, idle, on = features
+    assert spins[2:5] == [fmt(stats(rate(m))) for m in features]
+    assert spins[5:7] == ["{:.3f} ({:.3f}-{:.3f})".format(*stats(rate(m) / rate(off))) for m in (idle, on)]
+    wall_off = np.median(off["wall_seconds"]) * np.median(on["collisions"]) / np.median(off["collisions"])
+    cost = 1e3 * (np.median(on["wall_seconds"]) - wall_off) / 3
+    assert spins[7].startswith(f"{cost:.1f} ms")
+
+    caught, save = [], matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda self, *a, **k: (caught.append(self), save(self, *a, **k))[1])
+    throughput_figure(throughput, mc, tmp_path / "throughput.png")
+    drawn = [c for c in caught[0].axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert len(drawn) == 5
+    want = {"edmd: collisions/s": ("edmd", "bare", rate), "edmd through granular run": ("edmd", "run", rate),
+            "stepped (exact): collisions/s": ("stepped", "bare", rate),
+            "stepped through granular run": ("stepped", "run", rate),
+            "stepped (exact): particle-steps/s": ("stepped", "bare",
+                                                  lambda m: np.array(m["steps"]) * m["n"] / np.array(m["wall_seconds"]))}
+    for c in drawn:
+        engine, route, f = want[c.get_label()]
+        x, y = c.lines[0].get_xydata().T
+        assert list(x) == [500, 4000]
+        expected = np.array([stats(f(by_key[engine, n, route])) for n in (500, 4000)])
+        assert np.allclose(y, expected[:, 0], rtol=1e-12)
+        bars = np.array([[s[0, 1], s[1, 1]] for s in c.lines[2][0].get_segments()])
+        assert np.allclose(bars, expected[:, 1:], rtol=1e-12)

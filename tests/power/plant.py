@@ -29,7 +29,9 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
   (3/16 -> 1.05 * 3/16 in theory.sonine_factors, so in the Sonine rates, matrix and ratio);
 - ``sweep_plot_mean``: the sweep plot's mean over all seeds but the last (sweep/table.py);
 - ``validation_mean``: every validate section's ensemble mean over all seeds but the last
-  (validation/ensemble.mean_error, in each section that calls it).
+  (validation/ensemble.mean_error, in each section that calls it);
+- ``bench_paired_ratio``: bench's paired ratios (run / bare, idle / off, on / off) over all
+  repeats but the last.
 """
 
 
@@ -302,6 +304,18 @@ def plant_validation_mean() -> None:
             module.mean_error = planted
 
 
+def plant_bench_paired_ratio() -> None:
+    import granular.bench as bench
+
+    true = bench.paired_ratio
+
+    def all_but_last_repeat(m, off):
+        cut = lambda x: {**x, "collisions": x["collisions"][:-1], "wall_seconds": x["wall_seconds"][:-1]}
+        return true(cut(m), cut(off)) if len(m["collisions"]) > 1 else true(m, off)
+
+    bench.paired_ratio = all_but_last_repeat
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -321,6 +335,7 @@ PLANTS = {
     "sonine_a20": (plant_sonine_a20, "the a20 coefficient of the first Sonine factor 5 % too large"),
     "sweep_plot_mean": (plant_sweep_plot_mean, "the sweep plot's mean over all seeds but the last"),
     "validation_mean": (plant_validation_mean, "validate's ensemble means over all seeds but the last"),
+    "bench_paired_ratio": (plant_bench_paired_ratio, "bench's paired ratios over all repeats but the last"),
 }
 
 
