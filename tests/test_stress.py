@@ -1,6 +1,7 @@
 """A small version of `granular stress`, so that it cannot rot: every case at small N."""
 
 import json
+import math
 
 import pytest
 
@@ -48,3 +49,58 @@ def test_plateau_noise_matches_the_spread_over_seeds(n, rate, window, measured):
     """The noise model of the plateau checks against the spread of R/T / r over 64 seeds
     (tests/power/references.py plateau, windows 40 and 30): within 15 %."""
     assert plateau_noise(1.0, n, rate, window) == pytest.approx(measured, rel=0.15)
+
+
+def _record(rng, shift: float, n: int = 1000) -> dict:
+    """A made-up summary of the cooling case with its R/T readings (once per collision per
+    particle, s = 0 .. 50, scattered by 10 %, the last one 50 % high) placed so that the settled mean is
+    reference + shift."""
+    import numpy as np
+
+    from granular import theory
+
+    reference = MEASURED_PLATEAUS[(0.5, 0.0)][0]
+    s = np.arange(0.0, 51.0)
+    T = np.exp(-0.3 * s)
+    ratio = reference * (1 + rng.normal(scale=0.1, size=s.size))
+    ratio[-1] += 0.5 * reference       # far from the rest: leaving it out moves the mean by 1.5 %
+    settled = s >= 3.0 / relaxation_rate(0.5, 0.0, 0.4)
+    ratio[settled] += reference + shift - ratio[settled].mean()
+    return dict(ratio_record=[tuple(x) for x in zip(s, T, ratio * T)], normal_restitution=0.5,
+                tangential_restitution=0.0, inertia_factor=0.4, n=n, ratio_theory=theory.asymptotic_ratio(0.5, 0.0, 0.4),
+                temperature_translational=1e-6 * 0.9, velocity_scale=10.0)
+
+
+def test_the_plateau_verdict_is_the_mean_of_the_settled_readings():
+    """The cooling case's check on made-up readings: the R/T it prints is the numpy mean of the
+    readings from 3 relaxation times on (the eigenvalue gap of the rate matrix, computed here),
+    and it passes a mean 0.9 of its tolerance 3 hypot(noise, reference error) from the
+    reference and fails one 1.1 away, with the noise sqrt(4 / (3 N)) sqrt(2 / (rate window))
+    of the reference computed here; a mean over all settled readings but the last fails."""
+    import re
+
+    import numpy as np
+
+    from granular import theory
+
+    rng = np.random.default_rng(2)
+    reference, error = MEASURED_PLATEAUS[(0.5, 0.0)]
+    lam = np.linalg.eigvalsh(theory.rate_matrix(0.5, 0.0, 0.4))
+    rate = abs(lam[1] - lam[0])
+    (case,) = [c for c in cases(quick=True) if c.name == "cooling_many_decades"]
+    for factor, verdict in ((0.9, True), (-0.9, True), (1.1, False), (-1.1, False), (0.0, True)):
+        r = _record(rng, 0.0)
+        s, T, R = np.array(r["ratio_record"]).T
+        settled = s >= 3.0 / rate
+        window = s[settled][-1] - s[settled][0]
+        noise = reference * math.sqrt(4 / (3 * r["n"])) * math.sqrt(2 / (rate * window))
+        tolerance = 3 * math.hypot(noise, error)
+        r = _record(rng, factor * tolerance)
+        s, T, R = np.array(r["ratio_record"]).T
+        mean = np.mean(R[settled] / T[settled])
+        ok, text = case.check(r)
+        assert ok == verdict, (factor, text)
+        printed = float(re.search(r"R/T = (\S+) over s = (\d+) \.\. (\d+)", text).group(1))
+        assert printed == pytest.approx(mean, abs=0.51e-3), text
+        assert f"over s = {s[settled][0]:.0f} .. {s[settled][-1]:.0f}" in text
+        assert f"(within {tolerance / reference:.1%};" in text

@@ -31,7 +31,10 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``validation_mean``: every validate section's ensemble mean over all seeds but the last
   (validation/ensemble.mean_error, in each section that calls it);
 - ``bench_paired_ratio``: bench's paired ratios (run / bare, idle / off, on / off) over all
-  repeats but the last.
+  repeats but the last;
+- ``tradeoff_mean``: tradeoff's means over seeds (errors, the Pareto points) over all seeds but
+  the last;
+- ``stress_plateau``: stress's R/T plateau check averaged over all settled readings but the last.
 """
 
 
@@ -316,6 +319,35 @@ def plant_bench_paired_ratio() -> None:
     bench.paired_ratio = all_but_last_repeat
 
 
+def plant_tradeoff_mean() -> None:
+    import granular.tradeoff as tradeoff
+
+    true = tradeoff._spread
+
+    def all_but_last_seed(values):
+        v = list(values)
+        out = true(v)
+        finite = [x for x in v if math.isfinite(x)]
+        if len(finite) > 1:
+            out["mean"] = float(np.mean(finite[:-1]))
+        return out
+
+    tradeoff._spread = all_but_last_seed
+
+
+def plant_stress_plateau() -> None:
+    """stress._plateau_check with its R/T averaged over the settled readings but the last: its
+    source rewritten and compiled into the stress module."""
+    import granular.stress as stress
+
+    source = inspect.getsource(stress._plateau_check)
+    test = "settled = s >= settle_efolds / rate"
+    if source.count(test) != 1:
+        raise RuntimeError(f"cannot plant stress_plateau: stress._plateau_check no longer has {test!r}")
+    source = source.replace(test, "settled = (s >= settle_efolds / rate) & (np.arange(len(s)) < len(s) - 1)")
+    exec(compile(source, "<planted stress._plateau_check>", "exec"), vars(stress))
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -336,6 +368,8 @@ PLANTS = {
     "sweep_plot_mean": (plant_sweep_plot_mean, "the sweep plot's mean over all seeds but the last"),
     "validation_mean": (plant_validation_mean, "validate's ensemble means over all seeds but the last"),
     "bench_paired_ratio": (plant_bench_paired_ratio, "bench's paired ratios over all repeats but the last"),
+    "tradeoff_mean": (plant_tradeoff_mean, "tradeoff's means over seeds over all seeds but the last"),
+    "stress_plateau": (plant_stress_plateau, "stress's R/T plateau averaged over all settled readings but the last"),
 }
 
 
