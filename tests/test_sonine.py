@@ -1,7 +1,8 @@
 """The first Sonine approximation (granular/theory.py, docs/beyond-maxwellian.md): the linear
 coefficients of the collisional rates in the cumulants, checked by Monte Carlo integration of
 the collision rule itself (collision.resolve_numpy) over a Sonine-perturbed Maxwellian, and the
-limits of the Sonine ratio."""
+limits of the Sonine ratio. Resolution: 17 to 52 % of a Sonine coefficient (see the first
+test); the exact check is tests/test_sonine_exact.py."""
 
 import math
 
@@ -86,7 +87,11 @@ def test_rates_are_linear_in_the_cumulants_with_the_derived_coefficients(product
     gain rotational energy at B phi_1 T^(3/2)) the factor 1 + 3 a20 / 16 of the T^(3/2) terms and 1 - a20 / 16 of the collision frequency, with
     spins (T = R = 1) the factor 1 - a20 / 16 + a11 / 4 - b / 12 of the T^(1/2) R terms, and
     a02 in none of them. The standard errors are 3 to 9 % of each coefficient (10^6 samples
-    each), 0.3 % of the Maxwellian rates."""
+    each; 31 % for b in the translational rate, whose coefficient is small), 0.1 to 0.3 % of the
+    Maxwellian rates, so the test detects (95 %) an error of 4 + 1.645 standard errors: 17 to
+    52 % of a coefficient (1.7 times the b term of the translational rate), 0.6 to 1.7 % of a
+    Maxwellian rate. It is the independent check (the collision rule itself, no formula);
+    tests/test_sonine_exact.py checks the same coefficients exactly (1e-9)."""
     for setup, (T, R) in (("spinless", (1.0, 0.0)), ("spinning", (1.0, 1.0))):
         for (name, rate), (mean, err) in production[setup].items():
             expected = _coefficient(T, R, name, rate)

@@ -40,6 +40,12 @@ FILES = {
     "orientation_stepped": ["test_stepped.py"],
     "movie_channels": ["test_render.py"],
     "movie_frame_order": ["test_render.py"],
+    "sonine_a20": ["test_sonine_exact.py", "test_sonine.py"],
+    "sweep_plot_mean": ["test_sweep.py"],
+    "validation_mean": ["test_validate.py"],
+    "bench_paired_ratio": ["test_bench.py"],
+    "tradeoff_mean": ["test_tradeoff.py"],
+    "stress_plateau": ["test_stress.py"],
 }
 
 
