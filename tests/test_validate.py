@@ -302,16 +302,69 @@ EXPECTED = {"enskog": _expected_enskog, "initial_rates": _expected_rates, "ratio
             "cumulants": _expected_cumulants, "engines": _expected_engines, "figures": _expected_figures}
 
 
+def _plotted(figure) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """(label, x, y, yerr) of every error-bar series of the first panel of a caught figure."""
+    from matplotlib.container import ErrorbarContainer
+
+    out = []
+    for c in figure.axes[0].containers:
+        if isinstance(c, ErrorbarContainer):
+            x, y = c.lines[0].get_xydata().T
+            yerr = np.array([s[1, 1] - s[0, 1] for s in c.lines[2][0].get_segments()]) / 2
+            out.append((c.get_label(), x, y, yerr))
+    return out
+
+
+def _check_figure(name: str, results: list[dict], figure) -> int:
+    """The plotted ensemble means and error bars of the sections whose first panel holds them
+    (enskog: rate / Enskog against phi; engines: T(s) of each engine; figures: T(tau) of Fig. 1),
+    against numpy from the records. Returns the number of series checked."""
+    from granular import theory
+
+    drawn = _plotted(figure)
+    if name == "enskog":
+        expected = _expected_enskog(results)[0]
+        (_, x, y, yerr), = drawn
+        assert np.allclose(y, [row[4][0] for row in expected], rtol=1e-12)
+        assert np.allclose(yerr, [row[4][1] for row in expected], rtol=1e-9)
+        return 1
+    if name == "engines":
+        groups = _groups(results)
+        T_ref = _records(groups["edmd"], "temperature_translational")
+        for (label, x, y, yerr), (engine, _) in zip(drawn, engines.ENGINES):
+            assert label == engine
+            T = _records(groups[engine], "temperature_translational")
+            m = min(T.shape[1], T_ref.shape[1])
+            assert np.allclose(y, T[:, :m].mean(axis=0), rtol=1e-12) and np.allclose(yerr, _sem(T[:, :m]), rtol=1e-9)
+        return len(drawn)
+    if name == "figures":
+        runs = _groups(results)["fig1"]
+        t, T = _records(runs, "time"), _records(runs, "temperature_translational")
+        keep = t[0] > 0
+        (label, x, y, yerr), = [d for d in drawn if d[0] == "T (simulation)"]
+        assert np.allclose(y, T[:, keep].mean(axis=0), rtol=1e-12) and np.allclose(yerr, _sem(T[:, keep]), rtol=1e-9)
+        return 1
+    return 0
+
+
 @pytest.mark.parametrize("name", list(CASES))
-def test_each_section_reports_the_means_of_its_runs(name, tmp_path):
+def test_each_section_reports_the_means_of_its_runs(name, tmp_path, monkeypatch):
     """Every ensemble number in each section's tables (means over seeds with their standard
     errors, fitted slopes, window means, paired deviations) against the same quantities
     computed here by numpy from the runs' raw records (the rows of each seed), to the digits
-    printed. With two seeds a mean over all seeds but the last moves by one standard error,
+    printed; and the plotted means and error bars of enskog.png, engines.png and figures.png
+    (first panel) to 1e-12. With two seeds a mean over all seeds but the last moves by one standard error,
     which the printed digits resolve (tests/power plant validation_mean)."""
     section = next(s for s in SECTIONS if s.name == name)
     jobs, results = _section_runs(name)
+    import matplotlib.figure
+
+    caught, save = [], matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda self, *a, **k: (caught.append(self), save(self, *a, **k))[1])
     markdown, _ = section.report(results, len(jobs), tmp_path)
+    if name in ("enskog", "engines", "figures"):
+        assert _check_figure(name, [r for r in results if r["error"] is None], caught[0]) >= 1
     tables = [t for t in _tables(markdown)]
     expected = EXPECTED[name]([r for r in results if r["error"] is None])
     assert len(tables) == len(expected)
