@@ -29,6 +29,16 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``thermal_with_flow``: the analysis's thermal temperatures are taken without subtracting the
   local flow (velocities about the global mean);
 - ``structure_factor_norm``: the analysis's S(k) (both estimates) normalised 10 % wrong.
+- ``sonine_a20``: the coefficient of a20 in the first Sonine factor 5 % too large
+  (3/16 -> 1.05 * 3/16 in theory.sonine_factors, so in the Sonine rates, matrix and ratio);
+- ``sweep_plot_mean``: the sweep plot's mean over all seeds but the last (sweep/table.py);
+- ``validation_mean``: every validate section's ensemble mean over all seeds but the last
+  (validation/ensemble.mean_error, in each section that calls it);
+- ``bench_paired_ratio``: bench's paired ratios (run / bare, idle / off, on / off) over all
+  repeats but the last;
+- ``tradeoff_mean``: tradeoff's means over seeds (errors, the Pareto points) over all seeds but
+  the last;
+- ``stress_plateau``: stress's R/T plateau check averaged over all settled readings but the last.
 """
 
 
@@ -53,6 +63,7 @@ TANGENTIAL_ERROR = 0.02
 CONTACT_VALUE_ERROR = 0.02
 COOLING_RATE_ERROR = 0.03
 DROP_EVERY = 1000
+SONINE_ERROR = 0.05
 
 _resolve = granular.collision.resolve
 _contact_time = granular.motion.contact_time
@@ -301,6 +312,97 @@ def plant_structure_factor_norm() -> None:
     sf.radial = lambda *a, **k: (lambda r: dc.replace(r, value=f * r.value))(radial(*a, **k))
 
 
+def plant_sonine_a20() -> None:
+    th = granular.theory
+    factors = th.sonine_factors
+
+    def larger_a20(cumulant_a20, cumulant_a11=0.0, sonine_b=0.0):
+        p1, p2, pw = factors(cumulant_a20, cumulant_a11, sonine_b)
+        return p1 + SONINE_ERROR * 3.0 * cumulant_a20 / 16.0, p2, pw
+
+    th.sonine_factors = larger_a20
+
+
+def _all_but_last_seed(mean_error):
+    """``mean_error`` with the mean taken over all seeds but the last (the error unchanged)."""
+    def planted(values, axis=0):
+        mean, err = mean_error(values, axis)
+        a = np.asarray(values, dtype=float)
+        n = a.shape[axis]
+        if n > 1:
+            mean = np.take(a, np.arange(n - 1), axis=axis).mean(axis=axis)
+        return mean, err
+    return planted
+
+
+def plant_sweep_plot_mean() -> None:
+    import granular.sweep.table as table
+
+    true = table.seed_mean_error
+
+    def planted(values):
+        mean, sem = true(values)
+        return (float(np.mean(values[:-1])) if len(values) > 1 else mean), sem
+
+    table.seed_mean_error = planted
+
+
+def plant_validation_mean() -> None:
+    import importlib
+    import pkgutil
+
+    import granular.validation as validation
+    import granular.validation.ensemble as ensemble
+
+    planted = _all_but_last_seed(ensemble.mean_error)
+    ensemble.mean_error = planted
+    for info in pkgutil.iter_modules(validation.__path__):
+        module = importlib.import_module(f"granular.validation.{info.name}")
+        if getattr(module, "mean_error", None) is not None and module is not ensemble:
+            module.mean_error = planted
+
+
+def plant_bench_paired_ratio() -> None:
+    import granular.bench as bench
+
+    true = bench.paired_ratio
+
+    def all_but_last_repeat(m, off):
+        cut = lambda x: {**x, "collisions": x["collisions"][:-1], "wall_seconds": x["wall_seconds"][:-1]}
+        return true(cut(m), cut(off)) if len(m["collisions"]) > 1 else true(m, off)
+
+    bench.paired_ratio = all_but_last_repeat
+
+
+def plant_tradeoff_mean() -> None:
+    import granular.tradeoff as tradeoff
+
+    true = tradeoff._spread
+
+    def all_but_last_seed(values):
+        v = list(values)
+        out = true(v)
+        finite = [x for x in v if math.isfinite(x)]
+        if len(finite) > 1:
+            out["mean"] = float(np.mean(finite[:-1]))
+        return out
+
+    tradeoff._spread = all_but_last_seed
+
+
+def plant_stress_plateau() -> None:
+    """stress._plateau_check with its R/T averaged over the settled readings but the last: its
+    source rewritten and compiled into the stress module."""
+    import granular.stress as stress
+
+    source = inspect.getsource(stress._plateau_check)
+    test = "settled = s >= settle_efolds / rate"
+    if source.count(test) != 1:
+        raise RuntimeError(f"cannot plant stress_plateau: stress._plateau_check no longer has {test!r}")
+    source = source.replace(test, "settled = (s >= settle_efolds / rate) & (np.arange(len(s)) < len(s) - 1)")
+    exec(compile(source, "<planted stress._plateau_check>", "exec"), vars(stress))
+
+
 PLANTS = {
     "restitution_stepped": (plant_restitution_stepped, "stepped's collision rule uses e - 0.02"),
     "restitution_edmd": (plant_restitution_edmd, "edmd's collision rule uses e - 0.02"),
@@ -320,6 +422,12 @@ PLANTS = {
     "kick_variance": (plant_kick_variance, "the thermostat's kicks 5 % too large in variance"),
     "thermal_with_flow": (plant_thermal_with_flow, "analysis: thermal temperature without the local flow subtracted"),
     "structure_factor_norm": (plant_structure_factor_norm, "analysis: S(k) normalised 10 % high"),
+    "sonine_a20": (plant_sonine_a20, "the a20 coefficient of the first Sonine factor 5 % too large"),
+    "sweep_plot_mean": (plant_sweep_plot_mean, "the sweep plot's mean over all seeds but the last"),
+    "validation_mean": (plant_validation_mean, "validate's ensemble means over all seeds but the last"),
+    "bench_paired_ratio": (plant_bench_paired_ratio, "bench's paired ratios over all repeats but the last"),
+    "tradeoff_mean": (plant_tradeoff_mean, "tradeoff's means over seeds over all seeds but the last"),
+    "stress_plateau": (plant_stress_plateau, "stress's R/T plateau averaged over all settled readings but the last"),
 }
 
 

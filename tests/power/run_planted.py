@@ -43,6 +43,12 @@ FILES = {
     "kick_variance": ["test_forcing.py"],
     "thermal_with_flow": ["test_analysis.py"],
     "structure_factor_norm": ["test_analysis.py"],
+    "sonine_a20": ["test_sonine_exact.py", "test_sonine.py"],
+    "sweep_plot_mean": ["test_sweep.py"],
+    "validation_mean": ["test_validate.py"],
+    "bench_paired_ratio": ["test_bench.py"],
+    "tradeoff_mean": ["test_tradeoff.py"],
+    "stress_plateau": ["test_stress.py"],
 }
 
 
