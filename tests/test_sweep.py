@@ -47,7 +47,7 @@ def write_sweep(folder: Path, n: int = 300, until: float = 5.0) -> Path:
     return path
 
 
-def granular(*args, timeout=240):
+def granular(*args, timeout=600):  # a cluster start and first compile take minutes on a loaded 2-core machine
     return subprocess.run([sys.executable, "-m", "granular.cli", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
