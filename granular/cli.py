@@ -3,8 +3,9 @@ the shipped ``scenes``, ``render`` snapshots again, ``stress`` the engine, ``val
 physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
-written), 1 on a failure during the run, 128 + the signal's number when SIGINT (130) or
-SIGTERM (143) stopped a run after writing a checkpoint.
+written), 1 on a failure during the run or an environment fault (no device, a read-only folder,
+a full disk: one line, every command alike, see ``_environment_fault``), 128 + the signal's
+number when SIGINT (130) or SIGTERM (143) stopped a run after writing a checkpoint.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .render import rerender
 from .scene import ENGINE_KINDS
+from .sweep import run as sweep
 
 
 def _add_run(sub) -> None:
@@ -305,14 +308,23 @@ def main(argv: list[str] | None = None) -> int:
     _add_stress(sub)
     _add_validate(sub)
     _add_bench(sub)
-    from .render import rerender
-    from .sweep import run as sweep
-
     sweep.add_arguments(sub.add_parser("sweep", help="every combination of a grid of scene values, one run each "
                                                      "(on Dask workers)"))
 
     rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
     args = parser.parse_args(argv)
+    try:
+        status = _dispatch(parser, args)
+    except Exception as err:
+        return _environment_fault(err)
+    try:
+        sys.stdout.flush()  # (a full or closed standard output fails here, not at exit)
+    except OSError as err:
+        return _environment_fault(err, "the standard output")
+    return status
+
+
+def _dispatch(parser: argparse.ArgumentParser, args) -> int:
     if args.command == "run":
         return _run(args)
     if args.command == "resume":
@@ -332,6 +344,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.print_help()
     return 2
 
+
+def _environment_fault(err: Exception, where: str | None = None) -> int:
+    """Every command ends alike on an environment fault (a read-only folder, a full disk, no
+    permission, an I/O error; also on the standard output): one line and exit 1. Any other
+    error is raised on (a bug, with its traceback)."""
+    from .outputs import write_fault
+
+    fault = write_fault(err)
+    if fault is None:
+        raise err
+    where = where or getattr(err, "filename", None)
+    _error(f"cannot write {where}: {fault}" if where else f"{fault} ({err})")
+    try:  # what is left in the standard output's buffer goes nowhere: the exit is quiet
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return 1
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -97,3 +97,76 @@ def test_a_read_only_folder_ends_the_run_with_one_line_and_writes_nothing(read_o
         assert "Traceback" not in result.stderr
     assert [p.name for p in read_only_disk.iterdir()] == ["existing"]
     assert list((read_only_disk / "existing").iterdir()) == []
+
+
+# ---------------------------------------------------------------- every command, one line, exit 1
+
+SWEEP = """scene = "tiny.toml"
+[set]
+"run.until_collisions_per_particle" = 2.0
+[grid]
+"system.seed" = [1, 2]
+"""
+
+
+def _one_fault_line(result, fault: str) -> None:
+    assert result.returncode == 1, (result.returncode, result.stderr[-3000:])
+    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+    lines = [line for line in result.stderr.splitlines() if line.startswith("granular")]
+    assert len(lines) == 1 and fault in lines[0], result.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A small finished run with H5MD and GSD snapshots (its folder is copied onto read-only disks)."""
+    folder = tmp_path_factory.mktemp("finished")
+    scene = folder / "s.toml"
+    scene.write_text(scene_text(n=200, phi=0.1, until="until_collisions_per_particle = 2.0")
+                     + "[snapshots]\nevery_collisions_per_particle = 1.0\nformat = \"both\"\n")
+    result = granular("run", str(scene), "--out", str(folder / "run"), "--quiet")
+    assert result.returncode == 0, result.stderr
+    return folder
+
+
+@pytest.fixture
+def read_only_copy(tmp_path, finished_run):
+    """A read-only file system holding a copy of ``finished_run`` (its run and scene)."""
+    disk = tmp_path / "rocopy"
+    if not _mount(disk, "size=8m"):
+        pytest.skip("this machine does not let the tests mount a tmpfs")
+    shutil.copytree(finished_run, disk, dirs_exist_ok=True)
+    subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True, capture_output=True)
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_every_command_ends_a_read_only_folder_with_one_line_and_exit_1(read_only_copy, tmp_path):
+    """sweep, render, validate, bench, stress and resume, like run: one line naming the fault, exit 1."""
+    ro = read_only_copy
+    (tmp_path / "tiny.toml").write_text(scene_text(n=200, phi=0.1))
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    commands = [
+        ("sweep", str(tmp_path / "sweep.toml"), "--out", str(ro / "sw"), "--workers", "1"),
+        ("render", str(ro / "run" / "snapshots.h5md"), "--stills", "--out", str(ro / "r")),
+        ("render", str(ro / "run" / "snapshots.h5md"), "--stills"),          # beside the file
+        ("validate", "--quick", "--section", "initial_rates", "--workers", "1", "--out", str(ro / "v")),
+        ("bench", "--quick", "--only", "throughput", "--out", str(ro / "b")),
+        ("stress", "--quick", "--case", "beta_1_elastic", "--n", "100", "--out", str(ro / "s")),
+        ("resume", str(ro / "run"), "--set", "run.until_collisions_per_particle=3.0", "--quiet"),
+    ]
+    for command in commands:
+        result = granular(*command)
+        assert result.returncode == 1, (command, result.returncode, result.stderr[-3000:])
+        _one_fault_line(result, "read-only file system")
+    assert sorted(p.name for p in ro.iterdir()) == ["run", "s.toml"]
+
+
+def test_a_full_standard_output_is_an_environment_fault():
+    """`granular scenes > /dev/full`: one line, exit 1 (not Python's 'Exception ignored' and 120)."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    for args in (("scenes",), ("scenes", "fig1")):
+        with open("/dev/full", "w") as full:
+            result = subprocess.run([sys.executable, "-m", "granular.cli", *args], cwd=ROOT, stdout=full,
+                                    stderr=subprocess.PIPE, text=True, timeout=120)
+        _one_fault_line(result, "no space left on device")
