@@ -359,3 +359,67 @@ def test_rerender_from_h5md(tmp_path):
     assert_frames_are(stills, decoded(tmp_path / "out" / "movie.mp4"), (0, 1, 2))
     bad = parser.parse_args([str(path), "--set", "render.colouring=nope"])
     assert rerender.run(bad) == 2
+
+
+# ---------------------------------------------------------------- re-rendering a run's snapshots
+
+@pytest.fixture(scope="module")
+def overridden_run(tmp_path_factory):
+    """A run of a 200-sphere scene made with --set system.n=150 and collision.normal_restitution=0.7,
+    snapshots in both formats."""
+    from granular.api import load_scene, simulate
+
+    folder = tmp_path_factory.mktemp("rerun")
+    (folder / "s.toml").write_text(scene_text(200, 0.1, 0.9, 0.0, until="until_collisions_per_particle = 2")
+                                   + "[snapshots]\nevery_collisions_per_particle = 1.0\nformat = \"both\"\n"
+                                     "[render]\nwidth = 96\nheight = 64\n")
+    scene = load_scene(folder / "s.toml", ["system.n=150", "collision.normal_restitution=0.7",
+                                           "render.colouring=spin_magnitude"])
+    simulate(scene, folder / "run", quiet=True)
+    return folder / "run"
+
+
+def _rerender(*argv) -> int:
+    from granular.render import rerender
+
+    parser = argparse.ArgumentParser()
+    rerender.add_arguments(parser)
+    return rerender.run(parser.parse_args([str(a) for a in argv]))
+
+
+def test_rerender_uses_the_scene_as_it_ran(overridden_run):
+    """The stored --set overrides are applied again (N, e, and the render settings)."""
+    from granular.render.rerender import snapshot_source
+
+    for name in ("snapshots.h5md", "snapshots.gsd"):
+        source = snapshot_source(overridden_run / name, [])
+        assert source.scene.system.n == 150 and source.scene.collision.normal_restitution == 0.7, name
+        assert source.settings.colouring == "spin_magnitude", name
+        again = snapshot_source(overridden_run / name, ["render.colouring=spin_view"])
+        assert again.settings.colouring == "spin_view"
+
+
+def test_gsd_snapshots_render_like_h5md_ones(overridden_run, tmp_path):
+    from PIL import Image
+
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", tmp_path / "h5") == 0
+    assert _rerender(overridden_run / "snapshots.gsd", "--stills", "--out", tmp_path / "gsd") == 0
+    h5 = sorted((tmp_path / "h5").glob("snapshot_*.png"))
+    gsd = sorted((tmp_path / "gsd").glob("snapshot_*.png"))
+    assert [p.name for p in h5] == [p.name for p in gsd] and len(h5) >= 3
+    for a, b in zip(h5, gsd):  # f32 positions in the GSD file: the same picture but for a few pixels
+        pa, pb = (np.asarray(Image.open(p), dtype=float) for p in (a, b))
+        assert pa.shape == pb.shape and np.mean(np.abs(pa - pb) > 8) < 0.01
+
+
+def test_rerender_refuses_to_overwrite_an_earlier_render(overridden_run, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", out) == 0
+    before = sorted(p.name for p in out.iterdir())
+    (out / "mine.txt").write_text("not a render's")
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--frames", "0:1", "--out", out) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == sorted(before + ["mine.txt"])
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--frames", "0:1", "--out", out,
+                     "--overwrite") == 0
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "snapshot_00000.png"]

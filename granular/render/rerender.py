@@ -1,10 +1,12 @@
-"""``granular render SNAPSHOT_FILE``: stills or a movie from the snapshots of an H5MD file,
-with other camera or colour settings than the run had.
+"""``granular render SNAPSHOT_FILE``: stills or a movie from the snapshots of an H5MD or GSD
+file, with other camera or colour settings than the run had.
 
-The scene comes from ``/parameters`` (attribute ``scene_toml``); its ``[render]`` table (or the
-defaults) is overridden by ``--set render.key=value`` and the size options. Values in the file
-are physical; T and R of each frame are computed from its velocities and spins, collisions per
-particle are read from ``/observables/`` of the file, or else of the run's ``log.h5`` beside it.
+The scene is the one that ran: its TOML and ``--set`` overrides from ``/parameters`` of the H5MD
+file (for a GSD file, of the run's ``log.h5`` beside it), then this command's ``--set`` and size
+options on top. Values in the file are physical; T and R of each frame are computed from its
+velocities and spins, collisions per particle are read from ``/observables/`` of the file, or
+else of the run's ``log.h5`` beside it. An earlier render in the output folder is kept unless
+``--overwrite``.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +24,9 @@ from .settings import RenderSettings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("snapshot_file", type=Path, help="H5MD file with /particles/all snapshots")
+    parser.description = ("Render stills or a movie again from a run's snapshots.h5md or snapshots.gsd, with "
+                          "other camera or colour settings (--set render.KEY=VALUE).")
+    parser.add_argument("snapshot_file", type=Path, help="a run's snapshots.h5md or snapshots.gsd")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default: <file without suffix>_render/ beside it)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -33,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=None, help="frame width in pixels")
     parser.add_argument("--height", type=int, default=None, help="frame height in pixels")
     parser.add_argument("--fps", type=int, default=None, help="movie frames per second")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="remove an earlier render's stills, movie and last.png from the output folder first")
 
 
 def _text(value) -> str:
@@ -58,13 +65,6 @@ def settings_from(scene_toml: str, overrides: list[str], width: int | None = Non
     return parse_section(RenderSettings, table, "render")
 
 
-def _ensure_taichi() -> None:
-    import taichi as ti
-
-    if ti.lang.impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, default_fp=ti.f64, offline_cache=True)
-
-
 def _observable(f, name: str):
     group = f.get(f"observables/{name}")
     if group is None or "time" not in group or "value" not in group:
@@ -72,11 +72,219 @@ def _observable(f, name: str):
     return np.asarray(group["time"][()], dtype=float), np.asarray(group["value"][()], dtype=float)
 
 
-def run(args) -> int:
+class SnapshotFileError(ValueError):
+    """A file that is no snapshot file of a run (the message says why)."""
+
+
+# what a render writes into its folder (nothing else there is touched)
+RENDER_PATTERNS = ("snapshot_*.png", "movie.mp4", "last.png")
+
+
+def render_outputs(folder: Path) -> list[Path]:
+    """The files of an earlier render in ``folder``."""
+    return sorted(p for pattern in RENDER_PATTERNS for p in Path(folder).glob(pattern))
+
+
+def _stored_scene(parameters) -> tuple[str, list[str], str | None]:
+    """(scene TOML, --set overrides, name) from a ``/parameters`` group's attributes."""
+    attrs = parameters.attrs
+    toml = _text(attrs.get("scene_toml", ""))
+    overrides = [_text(x) for x in attrs.get("overrides", [])]
+    name = _text(attrs["scene_name"]) if "scene_name" in attrs else None
+    return toml, overrides, name
+
+
+@dataclass
+class SnapshotSource:
+    """The frames of a snapshot file (read one at a time), the scene that ran and the render
+    settings, and the run's observables where found. Use as a context manager (closes the file).
+
+    Attributes:
+        scene: the scene as it ran (stored overrides and other ``--set`` applied), or None for
+            a file without one.
+        settings: the scene's [render] with the stored and given ``render.*`` overrides.
+        times, steps: each frame's time and cumulative collisions.
+        observables: name -> (time, value) of collisions_per_particle and the temperatures.
+    """
+
+    path: Path
+    scene: object
+    settings: RenderSettings
+    times: np.ndarray
+    steps: np.ndarray
+    inertia_factor: float
+    observables: dict
+    _frame: object = None
+    _close: object = None
+
+    def frame(self, index: int):
+        """(positions, velocities, spins, orientations or None, box length) of frame ``index``."""
+        return self._frame(index)
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._close is not None:
+            self._close()
+
+
+def _h5md_reader(path: Path):
     import h5py
+
+    f = h5py.File(path, "r")
+    if "particles/all/position" not in f:
+        f.close()
+        raise SnapshotFileError(f"{path} has no /particles/all/position snapshots")
+    pos = f["particles/all/position"]
+    vel = f.get("particles/all/velocity")
+    spin = f.get("particles/all/angular_velocity")
+    quat = f.get("particles/all/orientation")
+    edges = f["particles/all/box/edges/value"][()] if "particles/all/box/edges/value" in f else None
+    stored = _stored_scene(f["parameters"]) if "parameters" in f else ("", [], None)
+
+    def frame(index):
+        r = np.asarray(pos["value"][index], dtype=float)
+        v = np.asarray(vel["value"][index], dtype=float) if vel is not None else np.zeros_like(r)
+        w = np.asarray(spin["value"][index], dtype=float) if spin is not None else np.zeros_like(r)
+        q = np.asarray(quat["value"][index], dtype=float) if quat is not None else None
+        L = (float(np.ravel(edges[min(index, len(edges) - 1)] if np.ndim(edges) > 1 else edges)[0])
+             if edges is not None else None)
+        return r, v, w, q, L
+
+    observables = {name: _observable(f, name) for name in OBSERVABLES}
+    times = np.asarray(pos["time"][()], dtype=float)
+    steps = np.asarray(pos["step"][()], dtype=float)
+    return stored, times, steps, frame, observables, f.close
+
+
+def _gsd_reader(path: Path):
+    import gsd.hoomd
+
+    try:
+        traj = gsd.hoomd.open(str(path), mode="r")
+    except (RuntimeError, OSError) as err:
+        raise SnapshotFileError(f"{path} cannot be read as a GSD file ({err})") from None
+    if len(traj) == 0:
+        traj.close()
+        raise SnapshotFileError(f"{path} has no frames")
+    first = traj[0]
+
+    def scalars(name: str, default=None):
+        """A log scalar of every frame, read chunk by chunk (not frame by frame)."""
+        if not all(traj.file.chunk_exists(frame=i, name=name) for i in range(len(traj))):
+            return default
+        return np.array([float(traj.file.read_chunk(frame=i, name=name)[0]) for i in range(len(traj))])
+
+    times = scalars("log/granular/time", np.arange(len(traj), dtype=float))
+    steps = np.array([float(traj[i].configuration.step) for i in range(len(traj))]) \
+        if not traj.file.chunk_exists(frame=0, name="configuration/step") else \
+        np.array([float(traj.file.read_chunk(frame=i, name="configuration/step")[0]) if
+                  traj.file.chunk_exists(frame=i, name="configuration/step") else 0.0 for i in range(len(traj))])
+
+    def frame(index):
+        g = traj[index]
+        L = float(g.configuration.box[0])
+        r = np.asarray(g.particles.position, dtype=float) + 0.5 * L
+        r = np.where(r >= L, r - L, np.where(r < 0, r + L, r))
+        v = np.asarray(g.particles.velocity, dtype=float) * _velocity_scale(g)
+        w = (np.asarray(g.log["particles/angular_velocity"], dtype=float) * _velocity_scale(g, "spin")
+             if "particles/angular_velocity" in g.log else np.zeros_like(r))
+        q = np.asarray(g.particles.orientation, dtype=float) \
+            if traj.file.chunk_exists(frame=index, name="particles/orientation") or \
+            traj.file.chunk_exists(frame=0, name="particles/orientation") else None
+        return r, v, w, q, L
+
+    log = path.with_name("log.h5")
+    stored = ("", [], None)
+    if log.is_file():  # the run's energy log beside its snapshots holds its scene
+        import h5py
+
+        with h5py.File(log, "r") as f:
+            if "parameters" in f:
+                stored = _stored_scene(f["parameters"])
+    observables = {}
+    for name in OBSERVABLES:
+        values = scalars(f"log/granular/{name}")
+        observables[name] = None if values is None else (times, values)
+    k = 4.0 * float(np.ravel(first.particles.moment_inertia)[0]) if first.particles.moment_inertia is not None \
+        else 0.4
+    return stored, times, steps, frame, observables, traj.close, k
+
+
+def _velocity_scale(frame, what: str = "velocity") -> float:
+    """The factor that makes a GSD frame's stored velocities (or spins) physical: 1, or the
+    frame's ``log/granular/velocity_unit`` (``spin_unit``) where velocities are stored in units
+    of it (a very cold run, docs/outputs.md)."""
+    key = f"granular/{'velocity' if what == 'velocity' else 'spin'}_unit"
+    return float(frame.log[key][0]) if key in frame.log else 1.0
+
+
+OBSERVABLES = ("collisions_per_particle", "temperature_translational", "temperature_rotational")
+
+
+def snapshot_source(path: Path, overrides: list[str], width: int | None = None, height: int | None = None,
+                    fps: int | None = None) -> SnapshotSource:
+    """The frames, scene and settings of a snapshot file (H5MD, or GSD by its suffix).
+
+    Args:
+        path: a run's ``snapshots.h5md`` or ``snapshots.gsd`` (or any H5MD file with
+            ``/particles/all``).
+        overrides: ``--set`` values, applied after the run's own.
+        width, height, fps: the size options.
+
+    Returns:
+        The open :class:`SnapshotSource`.
+
+    Raises:
+        SnapshotFileError: no snapshot file; SceneError: a bad override.
+    """
+    path = Path(path)
+    k = None
+    if path.suffix == ".gsd":
+        stored, times, steps, frame, observables, close, k = _gsd_reader(path)
+    else:
+        try:
+            stored, times, steps, frame, observables, close = _h5md_reader(path)
+        except OSError as err:
+            if "signature" not in str(err):
+                raise
+            raise SnapshotFileError(f"{path} is no HDF5 file (H5MD snapshots); a GSD file's name ends "
+                                    f"in .gsd") from None
+    toml, stored_overrides, name = stored
+    try:
+        other = [o for o in overrides if not o.strip().startswith("render.")]
+        scene = load_scene_text(toml, name or path.stem, [*stored_overrides, *other]) if toml else None
+        settings = settings_from(toml, [*stored_overrides, *overrides], width, height, fps)
+    except BaseException:
+        close()
+        raise
+    if scene is not None:
+        k = scene.system.inertia_factor
+    if all(observables.get(n) is None for n in OBSERVABLES[1:]):
+        sibling_log = path.with_name("log.h5")
+        if sibling_log.is_file():  # the run's energy log, beside its snapshots
+            from ..observers.energy_log import read_energy_log
+
+            log = read_energy_log(sibling_log)
+            observables = {n: (log["time"], log[n]) for n in OBSERVABLES}
+    return SnapshotSource(path, scene, settings, times, steps, 0.4 if k is None else k, observables,
+                          frame, close)
+
+
+def _refuse(message: str) -> int:
+    print(f"granular render: {message}", file=sys.stderr)
+    return 2
+
+
+def run(args) -> int:
     from PIL import Image
 
     from .. import theory
+    from ..device import init_taichi
     from ..state import State
     from .caption import FrameInfo, compose, rgb
     from .movie import MovieWriter
@@ -85,78 +293,57 @@ def run(args) -> int:
 
     path: Path = args.snapshot_file
     if not path.is_file():
-        print(f"granular render: no file {path}", file=sys.stderr)
-        return 2
+        return _refuse(f"no file {path}")
     out = args.out or path.with_name(path.stem + "_render")
-    with h5py.File(path, "r") as f:
-        if "particles/all/position" not in f:
-            print(f"granular render: {path} has no /particles/all/position snapshots", file=sys.stderr)
-            return 2
-        scene_toml = _text(f["parameters"].attrs.get("scene_toml", "")) if "parameters" in f else ""
-        try:
-            other = [o for o in args.set if not o.strip().startswith("render.")]
-            name = _text(f["parameters"].attrs.get("scene_name", path.stem)) if "parameters" in f else path.stem
-            scene = load_scene_text(scene_toml, name, other) if scene_toml else None
-            settings = settings_from(scene_toml, args.set, args.width, args.height, args.fps)
-        except SceneError as err:
-            print(f"granular render: {err}", file=sys.stderr)
-            return 2
-        pos = f["particles/all/position"]
-        times = np.asarray(pos["time"][()], dtype=float)
-        steps = np.asarray(pos["step"][()], dtype=float)  # cumulative collisions
-        count = len(times)
+    earlier = render_outputs(out) if out.is_dir() else []
+    if earlier and not args.overwrite:
+        return _refuse(f"{out} already holds a render ({', '.join(p.name for p in earlier[:3])}"
+                       f"{', ...' if len(earlier) > 3 else ''}); choose another --out, or --overwrite "
+                       f"(which removes them first)")
+    try:
+        source = snapshot_source(path, args.set, args.width, args.height, args.fps)
+    except (SceneError, SnapshotFileError) as err:
+        return _refuse(str(err))
+    with source:
+        scene, settings = source.scene, source.settings
+        count = len(source)
         chosen = range(count)
         if args.frames:
             parts = [int(p) if p else None for p in args.frames.split(":")]
             chosen = range(count)[slice(*parts)]
         if len(chosen) == 0:
-            print("granular render: no snapshots chosen", file=sys.stderr)
-            return 2
+            return _refuse("no snapshots chosen")
         want_movie = args.movie or not args.stills
         if want_movie and (settings.width % 2 or settings.height % 2):
-            print("granular render: the movie needs even --width and --height", file=sys.stderr)
-            return 2
-        vel = f.get("particles/all/velocity")
-        spin = f.get("particles/all/angular_velocity")
-        quat = f.get("particles/all/orientation")
-        edges = f["particles/all/box/edges/value"][()] if "particles/all/box/edges/value" in f else None
-        cpp = _observable(f, "collisions_per_particle")
-        obs_T = _observable(f, "temperature_translational")
-        obs_R = _observable(f, "temperature_rotational")
-        sibling_log = path.with_name("log.h5")
-        if obs_T is None and sibling_log.is_file():  # the run's energy log, beside its snapshots
-            from ..observers.energy_log import read_energy_log
-
-            log = read_energy_log(sibling_log)
-            cpp = log["time"], log["collisions_per_particle"]
-            obs_T = log["time"], log["temperature_translational"]
-            obs_R = log["time"], log["temperature_rotational"]
-
-        k = scene.system.inertia_factor if scene else 0.4
+            return _refuse("the movie needs even --width and --height")
+        cpp = source.observables.get("collisions_per_particle")
+        obs_T = source.observables.get("temperature_translational")
+        obs_R = source.observables.get("temperature_rotational")
+        k = source.inertia_factor
         ratio = (theory.asymptotic_ratio(scene.collision.normal_restitution,
                                          scene.collision.tangential_restitution, k) if scene else float("nan"))
-        _ensure_taichi()
+        init_taichi("cpu")
         out.mkdir(parents=True, exist_ok=True)
+        for old in earlier:
+            old.unlink()
         state = renderer = movie = None
         history: list[tuple[float, float, float]] = []
         last = None
         try:
             for index in chosen:
-                r = np.asarray(pos["value"][index], dtype=float)
-                v = np.asarray(vel["value"][index], dtype=float) if vel is not None else np.zeros_like(r)
-                w = np.asarray(spin["value"][index], dtype=float) if spin is not None else np.zeros_like(r)
-                L = float(np.ravel(edges[min(index, len(edges) - 1)] if np.ndim(edges) > 1 else edges)[0]) \
-                    if edges is not None else scene.system.box_length
+                r, v, w, q, L = source.frame(index)
+                if L is None:
+                    L = scene.system.box_length
                 if state is None:
-                    state = State.from_numpy(r, v, w, L, k, orientation=quat is not None)
+                    state = State.from_numpy(r, v, w, L, k, orientation=q is not None)
                     renderer = Renderer(settings, len(r), L)
                 else:
                     state.position.from_numpy(r)
                     state.velocity.from_numpy(v)
                     state.spin.from_numpy(w)
-                if quat is not None:
-                    state.orientation.from_numpy(np.asarray(quat["value"][index], dtype=float))
-                t = float(times[index])
+                if q is not None:
+                    state.orientation.from_numpy(q)
+                t = float(source.times[index])
                 T = float(np.mean(np.sum(v * v, axis=1)) / 3)
                 R = float(k / 4 * np.mean(np.sum(w * w, axis=1)) / 3)
                 if obs_T is not None and obs_R is not None:
@@ -164,7 +351,7 @@ def run(args) -> int:
                     history = list(zip(obs_T[0][keep], obs_T[1][keep], np.interp(obs_T[0][keep], *obs_R)))
                 else:
                     history.append((t, T, R))
-                s = float(np.interp(t, *cpp)) if cpp is not None else 2.0 * steps[index] / len(r)
+                s = float(np.interp(t, *cpp)) if cpp is not None else 2.0 * source.steps[index] / len(r)
                 info = FrameInfo(t, s, T, R, ratio, title=scene_title(scene) if scene else path.stem,
                                  history=history)
                 frame = compose(renderer.render(state, index), settings, info)
@@ -183,7 +370,6 @@ def run(args) -> int:
             Image.fromarray(rgb(last)).save(out / "last.png")
     print(f"granular render: {len(chosen)} snapshot(s) -> {out}")
     return 0
-
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="granular render", description=__doc__.splitlines()[0])
