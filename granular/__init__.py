@@ -8,6 +8,11 @@ The model is in docs/model.md, the layout in docs/design.md.
 """
 
 import importlib
+import os
+
+# Taichi prints a banner when it is imported (some modules import it before device.init_taichi
+# starts it): a command's terminal keeps its own lines
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
 __version__ = "0.1.0"
 

@@ -131,7 +131,7 @@ def temperatures_vs_time(t, normal_restitution: float, tangential_restitution: f
     t_grid = np.concatenate([[0.0], np.cumsum(0.5 * (dtds[1:] + dtds[:-1]) * np.diff(s_grid))])
     if np.any(t > t_grid[-1]):
         raise ValueError("time beyond the range of the theory grid")
-    logT = np.interp(t, t_grid, np.log(Ts))
+    logT = np.interp(t, t_grid, np.log(np.maximum(Ts, 1e-300)))  # (a smooth gas's T underflows far out)
     logR = np.interp(t, t_grid, np.log(np.maximum(Rs, 1e-300)))
     return np.exp(logT), np.exp(logR)
 

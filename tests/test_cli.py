@@ -192,3 +192,28 @@ def test_render_exit_paths(tmp_path):
     one_line_error(granular("render", str(snaps), "--movie", "--width", "95", "--out", str(tmp_path / "o2")),
                    "even")
     assert not (tmp_path / "o2").exists()
+
+
+def test_a_quiet_run_prints_nothing_and_an_error_one_line(tmp_path):
+    """--quiet: nothing on the terminal (no Taichi banner, no numpy warning of the theory, which
+    a smooth scene raised); a bad scene: one line; `granular scenes`: its own lines only."""
+    # as a user's shell has it (this test process has turned the banner off for itself)
+    env = {k: v for k, v in os.environ.items() if k != "ENABLE_TAICHI_HEADER_PRINT"}
+
+    def granular(*args):
+        return subprocess.run([sys.executable, "-m", "granular.cli", *args], cwd=ROOT, capture_output=True,
+                              text=True, env=env)
+
+    smooth = tmp_path / "smooth.toml"
+    smooth.write_text(scene_text(n=200, phi=0.1, e=0.9, beta=-1.0, until="until_collisions_per_particle = 2.0"))
+    result = granular("run", str(smooth), "--out", str(tmp_path / "out"), "--quiet")
+    assert result.returncode == 0 and result.stdout == "" and result.stderr == "", result.stderr
+    result = granular("run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "m"))
+    assert result.returncode == 2 and len(result.stderr.splitlines()) == 1 and result.stdout == "", result.stderr
+    result = granular("scenes")
+    assert result.returncode == 0 and "[Taichi]" not in result.stdout + result.stderr
+    for bad in (("stress", "--quick", "--case", "nope"), ("bench", "--only", "nope"), ("render", "nofile"),
+                ("resume", str(tmp_path / "none"))):  # (some import Taichi before they start it)
+        result = granular(*bad)
+        assert result.returncode == 2 and result.stdout == "" and len(result.stderr.splitlines()) == 1, \
+            (bad, result.stdout, result.stderr)

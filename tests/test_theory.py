@@ -86,3 +86,14 @@ def test_box_length_and_contact_value():
     assert theory.box_length(1000, 0.1) ** 3 * 0.1 == pytest.approx(1000 * math.pi / 6)
     assert theory.contact_value(0.0) == 1.0
     assert theory.contact_value(0.3) == pytest.approx(0.85 / 0.343)
+
+
+def test_smooth_gas_in_time_raises_no_warning():
+    """T(t) of a smooth gas (beta = -1) underflows far out on the grid: no RuntimeWarning
+    (`granular run smooth` printed 'divide by zero encountered in log')."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        T, R = theory.temperatures_vs_time([0.0, 1.0, 100.0], 0.9, -1.0, 0.4, 0.01, 1.0, 1.0)
+    assert np.all(np.isfinite(T)) and np.all(R == pytest.approx(1.0))
