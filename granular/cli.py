@@ -21,6 +21,20 @@ from .scene import ENGINE_KINDS
 from .sweep import run as sweep
 
 
+# what `granular --help` says (plain text for a terminal; the module docstring is for the docs)
+DESCRIPTION = """Inelastic rough hard spheres (Huthmann & Zippelius 1997): run a scene, go on with a
+run, sweep a grid of scenes, render snapshots again, and check the program's physics and speed.
+'granular COMMAND --help' tells more of each command."""
+
+EXIT_STATUSES = """exit status (every command):
+  0    done
+  1    a failure during the run, or an environment fault (no device, a read-only
+       folder, a full disk): one line on stderr, what was written is kept whole
+  2    bad input (a bad scene, bad arguments): one line on stderr, nothing written
+  130  stopped by SIGINT (143: SIGTERM) after writing a checkpoint
+       ('granular resume DIR' goes on)"""
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="run a scene (default: the paper's Fig. 1 in a small box)",
                        description="Run a scene and write log.h5, energy.png, summary.json and checkpoints.")
@@ -299,7 +313,8 @@ def _bench(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="granular", description=DESCRIPTION, epilog=EXIT_STATUSES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
@@ -311,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     sweep.add_arguments(sub.add_parser("sweep", help="every combination of a grid of scene values, one run each "
                                                      "(on Dask workers)"))
 
-    rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
+    rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from a run's H5MD or GSD snapshots"))
     args = parser.parse_args(argv)
     try:
         status = _dispatch(parser, args)

@@ -217,3 +217,22 @@ def test_a_quiet_run_prints_nothing_and_an_error_one_line(tmp_path):
         result = granular(*bad)
         assert result.returncode == 2 and result.stdout == "" and len(result.stderr.splitlines()) == 1, \
             (bad, result.stdout, result.stderr)
+
+
+def test_help_reads_well_in_a_terminal_and_lists_the_exit_statuses(capsys):
+    from granular.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    text = capsys.readouterr().out
+    assert "`" not in text and "``" not in text
+    description = text.split("positional arguments")[0]
+    assert description.rstrip().endswith(".")   # a whole sentence, not the docstring's first line
+    for status in ("0 ", "1 ", "2 ", "130"):
+        assert f"  {status}" in text.split("exit status")[1], status
+    assert max(map(len, text.splitlines())) <= 100
+    for command in ("run", "resume", "scenes", "stress", "validate", "bench", "sweep", "render"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "`" not in capsys.readouterr().out, command

@@ -152,11 +152,13 @@ def run_sweep(sweep: Sweep, out: Path, cluster: Cluster | None = None, resume: b
     todo = [p for p in sweep.points if p.id not in summaries]
     if not todo:  # nothing to run: no cluster either
         cluster = Cluster(workers=1)
+    started = time.perf_counter()
+    if todo and not cluster.in_process:  # what the first seconds (or minutes) are spent on
+        print(f"granular sweep {sweep.name}: starting Dask workers {cluster.describe()} ...", flush=True)
     try:
         runner = Runner(cluster, arch=sweep.arch).__enter__()
     except ClusterError as err:
         return _refuse(str(err))
-    started = time.perf_counter()
     interrupted = False
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -168,6 +170,10 @@ def run_sweep(sweep: Sweep, out: Path, cluster: Cluster | None = None, resume: b
               + f", {len(todo)} to run {where}; results in {out}", flush=True)
         if runner.dashboard:
             print(f"  Dask dashboard: {runner.dashboard}", flush=True)
+        if todo:
+            print(f"  workers ready after {time.perf_counter() - started:.1f} s; each compiles the engine's "
+                  f"kernels before its first point (a minute or more the first time on a machine, seconds "
+                  f"once Taichi's cache holds them)", flush=True)
         bar = _progress(len(sweep.points), len(summaries))
         calls = [(sweep.scene_toml, sweep.scene_name, p.scene.overrides, str(out / "runs" / p.id)) for p in todo]
         written = 0.0
@@ -199,6 +205,12 @@ def run_sweep(sweep: Sweep, out: Path, cluster: Cluster | None = None, resume: b
               file=sys.stderr)
     finally:
         runner.close()
+    if interrupted:  # points that finished on a worker while the interrupt came: as --resume finds them
+        for point in sweep.points:
+            if point.id not in summaries and point.id not in errors:
+                found = read_summary(out / "runs" / point.id)
+                if found is not None:
+                    summaries[point.id] = found
     table = rows(sweep, summaries, errors)
     write_tables(out, table)
     plot = write_plot(out, sweep, table)
@@ -218,7 +230,7 @@ def _refuse(message: str) -> int:
 
 
 def add_arguments(parser) -> None:
-    parser.description = ("Run every combination of a grid of scene values, each as `granular run` would, "
+    parser.description = ("Run every combination of a grid of scene values, each as 'granular run' would, "
                           "into OUT/runs/<id>/, and write OUT/results.csv and results.parquet (docs/sweeps.md).")
     parser.add_argument("sweep", type=Path, help="the sweep file (TOML: scene, [set], [grid], [plot])")
     parser.add_argument("--out", type=Path, help="output folder (default: renders/sweeps/<sweep file name>/)")
