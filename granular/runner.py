@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,9 +177,12 @@ class Runner:
 
         try:
             if c.local:
-                self._local_cluster = LocalCluster(n_workers=c.local_workers, threads_per_worker=1, processes=True,
-                                                   host="127.0.0.1", dashboard_address="127.0.0.1:8787",
-                                                   silence_logs=logging.CRITICAL)
+                with warnings.catch_warnings():  # 8787 taken: Dask takes another port (the sweep prints it)
+                    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+                    self._local_cluster = LocalCluster(n_workers=c.local_workers, threads_per_worker=1,
+                                                       processes=True, host="127.0.0.1",
+                                                       dashboard_address="127.0.0.1:8787",
+                                                       silence_logs=logging.CRITICAL)
                 self._client = Client(self._local_cluster)
             elif c.scheduler is not None:
                 self._client = Client(c.scheduler, timeout=CONNECT_TIMEOUT)

@@ -346,4 +346,40 @@ def load_scene(spec: str | Path | None, overrides: typing.Sequence[str] = ()) ->
     """Find, read and check a scene (see :func:`find_scene`); ``overrides`` are
     'section.key=value' strings."""
     path = find_scene(spec)
-    return load_scene_text(path.read_text(), path.stem, overrides)
+    text = path.read_text()
+    try:
+        return load_scene_text(text, path.stem, overrides)
+    except SceneError as err:
+        message = str(err)
+        if message.startswith("--set") or message.startswith("not valid TOML"):  # (TOML's says its line)
+            raise SceneError(f"{path}: {message}") from None
+        line = _line_of(text, message, overrides)
+        raise SceneError(f"{path}{f', line {line}' if line else ''}: {message}") from None
+
+
+def _line_of(text: str, message: str, overrides: typing.Sequence[str] = ()) -> int | None:
+    """The line of a scene's TOML that an error message is about (its ``section.key``, or its
+    ``[section]``), or None: not found, or the value came from an override."""
+    import re
+
+    found = (re.match(r"\[(\w+)\] unknown key '(\w+)'", message) or re.match(r"(\w+)\.(\w+)\b", message)
+             or re.match(r"unknown section '(\w+)'()", message) or re.match(r"\[(\w+)\]()", message))
+    if found is None:
+        return None
+    section, key = found.group(1), found.group(2)
+    if key and any(o.split("=", 1)[0].strip() == f"{section}.{key}" for o in overrides):
+        return None
+    current = ""
+    header = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        table = re.match(r"\s*\[([^\[\]]+)\]\s*(#.*)?$", line)
+        if table:
+            current = table.group(1).strip()
+            if current == section and header is None:
+                header = number
+            continue
+        if key and current == section and re.match(rf"\s*{re.escape(key)}\s*=", line):
+            return number
+        if key and not current and re.match(rf"\s*{re.escape(section)}\.{re.escape(key)}\s*=", line):
+            return number
+    return header

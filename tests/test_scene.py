@@ -81,3 +81,31 @@ def test_a_start_that_cannot_be_packed_is_a_scene_error():
     with pytest.raises(SceneError, match=r"system.n = 300 cannot start without overlaps at system.packing_fraction = 0.5.*500"):
         make_scene(n=300, phi=0.5)
     assert make_scene(n=500, phi=0.5).system.n == 500
+
+
+@pytest.mark.parametrize("body, line, words", [
+    ("[system]\nn = 200\npacking_fraction = 0.1\n[collision]\nnormal_restitution = 1.5\n", 5,
+     "normal_restitution"),
+    ("[system]\nn = 200\npackin_fraction = 0.1\n", 3, "packing_fraction"),
+    ("[system]\nn = 200\n[sistem]\nn = 3\n", 3, "sistem"),
+    ("[system]\nn = = 200\n", 2, "TOML"),
+])
+def test_an_error_in_a_scene_file_names_the_file_and_the_line(tmp_path, body, line, words):
+    from granular.scene import load_scene
+
+    path = tmp_path / "mine.toml"
+    path.write_text(body)
+    with pytest.raises(SceneError) as err:
+        load_scene(path)
+    text = str(err.value)
+    assert text.startswith(f"{path}") and f"line {line}" in text and words in text, text
+
+
+def test_an_error_from_an_override_names_no_line_of_the_file(tmp_path):
+    from granular.scene import load_scene
+
+    path = tmp_path / "mine.toml"
+    path.write_text(scene_text(200, 0.1, 0.9, 0.0))
+    with pytest.raises(SceneError) as err:
+        load_scene(path, ["collision.normal_restitution=1.5"])
+    assert "line" not in str(err.value) and "normal_restitution" in str(err.value)

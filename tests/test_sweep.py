@@ -294,3 +294,34 @@ def test_the_shipped_sweeps_are_valid():
     for path in shipped:
         sweep = load_sweep(path)
         assert sweep.points and sweep.plot is not None
+
+
+def test_a_sweep_says_what_it_waits_for_and_counts_honestly_after_sigint(tmp_path):
+    """With Dask's default dashboard port taken: no 'Port 8787 is already in use' warning; the
+    sweep says it is starting workers and that they compile; after SIGINT, the points it says
+    are done are the ones whose summary is on disk (what --resume finds)."""
+    import socket
+
+    taken = socket.socket()
+    try:
+        taken.bind(("127.0.0.1", 8787))
+        taken.listen()
+    except OSError:
+        pass  # taken already
+    try:
+        path = write_sweep(tmp_path, n=300, until=40.0)
+        out = tmp_path / "out"
+        sweep = subprocess.Popen([sys.executable, "-m", "granular.cli", "sweep", str(path), "--out", str(out),
+                                  "--workers", "2"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        deadline = time.time() + 200
+        while time.time() < deadline and sweep.poll() is None and not list(out.glob("runs/*/summary.json")):
+            time.sleep(0.05)
+        sweep.send_signal(signal.SIGINT)
+        stdout, stderr = sweep.communicate(timeout=180)
+    finally:
+        taken.close()
+    done = len(list(out.glob("runs/*/summary.json")))  # (0 where the workers were still compiling)
+    assert "already in use" not in stderr and "Traceback" not in stderr, stderr
+    assert "starting Dask workers" in stdout and "compiles" in stdout, stdout
+    assert f": {done} of 4 points done" in stdout, (done, stdout)
