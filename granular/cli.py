@@ -103,7 +103,10 @@ def _guarded(job) -> int:
 
     try:
         job()
-    except (SceneError, OutputsExist, CheckpointError) as err:
+    except OutputsExist as err:
+        _error(err.command_line())
+        return 2
+    except (SceneError, CheckpointError) as err:
         _error(str(err))
         return 2
     except (RunFailed, NoDevice) as err:  # an absent device is an environment fault

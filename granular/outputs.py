@@ -33,7 +33,22 @@ FAULT_ERRNOS = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quo
 
 
 class OutputsExist(RuntimeError):
-    """The output folder already holds a run's outputs (the message says how to go on)."""
+    """The output folder already holds a run's outputs. ``str()`` says how to go on from
+    Python (``overwrite=True``, ``granular.resume``); :meth:`command_line` says it for the
+    ``granular`` command (``--overwrite``, ``granular resume``)."""
+
+    def __init__(self, folder: Path, found: list[str], resumable: bool):
+        self.folder, self.found, self.resumable = Path(folder), list(found), resumable
+        super().__init__(self._text(f"granular.resume({str(self.folder)!r})", "overwrite=True"))
+
+    def _text(self, resume: str, overwrite: str) -> str:
+        go_on = f"go on with {resume}" if self.resumable else "it holds no checkpoint to go on from"
+        return (f"{self.folder} already holds a run's outputs ({', '.join(self.found)}); {go_on}, "
+                f"or start afresh with {overwrite} (which removes them first)")
+
+    def command_line(self) -> str:
+        """The message for the command line."""
+        return self._text(f"`granular resume {self.folder}`", "--overwrite")
 
 
 def run_outputs(folder: Path) -> list[str]:
@@ -46,10 +61,7 @@ def refuse_existing(folder: Path) -> None:
     """Raise :class:`OutputsExist` if ``folder`` holds a run's outputs."""
     found = run_outputs(folder)
     if found:
-        go_on = f"go on with `granular resume {folder}`" if (Path(folder) / CURRENT).exists() or \
-            (Path(folder) / PREVIOUS).exists() else "it holds no checkpoint to go on from"
-        raise OutputsExist(f"{folder} already holds a run's outputs ({', '.join(found)}); {go_on}, "
-                           f"or start afresh with --overwrite (which removes them first)")
+        raise OutputsExist(folder, found, (Path(folder) / CURRENT).exists() or (Path(folder) / PREVIOUS).exists())
 
 
 def clear_outputs(folder: Path) -> None:
@@ -80,22 +92,42 @@ def write_text_safely(path: Path, text: str) -> None:
 
 
 class SpaceReserve:
-    """A few MiB written into the output folder at the start of a run and given back (removed)
-    when a write there fails, so that what is open can still be flushed and closed whole."""
+    """A few MiB of the output folder's disk, held from the start of a run and given back when a
+    write there fails, so that what is open can still be flushed and closed whole.
+
+    The space is a file that is removed from the folder as soon as it is made and held open: it
+    keeps its blocks until :meth:`release` closes it, and a killed run (SIGKILL) leaves no file
+    behind (the system frees the blocks with the process). Where an open file cannot be removed
+    (Windows), the file stays until :meth:`release`, and a later run's reserve replaces it."""
 
     def __init__(self, folder: Path, size: int = RESERVE_BYTES):
         self.path = Path(folder) / RESERVE_NAME
-        with open(self.path, "wb") as f:
+        self._file = open(self.path, "wb")
+        try:
             try:
-                os.posix_fallocate(f.fileno(), 0, size)
+                os.posix_fallocate(self._file.fileno(), 0, size)
             except (AttributeError, OSError) as err:
                 if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
                     raise
-                f.write(b"\0" * size)
-            f.flush()
+                self._file.write(b"\0" * size)
+            self._file.flush()
+        except BaseException:
+            self._file.close()
+            self.path.unlink(missing_ok=True)
+            raise
+        try:
+            self.path.unlink()  # held by the open file alone
+            self._linked = False
+        except OSError:
+            self._linked = True
 
     def release(self) -> None:
-        self.path.unlink(missing_ok=True)
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        if self._linked:
+            self.path.unlink(missing_ok=True)
+            self._linked = False
 
 
 _ERRNO_IN_TEXT = re.compile(r"errno = (\d+)")

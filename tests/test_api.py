@@ -84,8 +84,10 @@ def test_simulate_writes_what_granular_run_writes(tmp_path):
                                   granular.read_log(tmp_path / "out" / "log.h5")["temperature_translational"])
     with pytest.raises(FileNotFoundError, match="no \\[snapshots\\] section"):
         result.snapshots()
-    with pytest.raises(OutputsExist, match="already holds a run's outputs"):  # refused before it runs
+    with pytest.raises(OutputsExist, match="already holds a run's outputs") as refused:  # refused before it runs
         granular.simulate(path, out=tmp_path / "out")
+    assert "overwrite=True" in str(refused.value) and "--overwrite" not in str(refused.value)
+    assert "--overwrite" in refused.value.command_line()
 
 
 def test_a_simulation_built_and_run_by_hand_is_the_same_run():

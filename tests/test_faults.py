@@ -170,3 +170,32 @@ def test_a_full_standard_output_is_an_environment_fault():
             result = subprocess.run([sys.executable, "-m", "granular.cli", *args], cwd=ROOT, stdout=full,
                                     stderr=subprocess.PIPE, text=True, timeout=120)
         _one_fault_line(result, "no space left on device")
+
+
+def test_the_space_reserve_holds_the_space_and_a_killed_run_leaves_no_file(small_disk):
+    """The reserve's 8 MiB are taken from the disk while it is held, given back at release, and
+    a process killed with SIGKILL while it holds them leaves no `.granular-reserve` behind."""
+    import os
+    import signal
+    import time
+
+    from granular.outputs import RESERVE_BYTES, RESERVE_NAME, SpaceReserve
+
+    def free() -> int:
+        st = os.statvfs(small_disk)
+        return st.f_bavail * st.f_frsize
+
+    before = free()
+    reserve = SpaceReserve(small_disk)
+    assert before - free() >= RESERVE_BYTES and not (small_disk / RESERVE_NAME).exists()
+    reserve.release()
+    assert free() >= before - 65536
+    held = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom granular.outputs import SpaceReserve\n"
+                             f"r = SpaceReserve({str(small_disk)!r})\nprint('held', flush=True)\ntime.sleep(60)"],
+                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert held.stdout.readline().strip() == "held"
+    assert before - free() >= RESERVE_BYTES
+    held.send_signal(signal.SIGKILL)
+    held.wait(timeout=30)
+    time.sleep(0.2)
+    assert list(small_disk.iterdir()) == [] and free() >= before - 65536
