@@ -13,6 +13,7 @@ API (:mod:`granular.api`) and the command line run scenes alike: :func:`start_ru
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
@@ -89,7 +90,7 @@ def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> lis
 
 
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
-                     resume: Checkpoint | None = None, state=None):
+                     resume: Checkpoint | None = None, state=None, wall_times=None):
     """State, engine and observers for a scene (Taichi must be initialised), with checkpoints
     into ``out_dir``; ``resume`` takes up a checkpoint of the same scene instead of a fresh start
     (the outputs in ``out_dir`` are then appended to, cut back to the checkpoint first);
@@ -104,7 +105,8 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
     if resume is not None:
         state = state_from_checkpoint(resume, scene)
     elif state is None:
-        state = make_initial_state(scene, orientation=orientation)
+        with wall_times.phase("melt") if wall_times is not None else contextlib.nullcontext():
+            state = make_initial_state(scene, orientation=orientation)
     engine = make_engine(scene.engine.kind, state, scene)
     observers = []
     again = resume is not None
@@ -124,7 +126,7 @@ def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
             observers.extend(make_render_observers(scene, out_dir))
     if progress:
         observers.append(Progress(scene, log_trigger(scene)))
-    sim = Simulation(scene=scene, state=state, engine=engine, observers=observers)
+    sim = Simulation(scene=scene, state=state, engine=engine, observers=observers, wall_times=wall_times)
     if out_dir is not None:
         ck = scene.checkpoint
         every = ck.every_collisions_per_particle
@@ -170,6 +172,9 @@ def summary_of(sim) -> dict:
         "total_momentum": [float(x) for x in obs["total_momentum"]],
         "counters": sim.engine.counters(),
         "version": __version__,
+        # this process's wall time, split (walltime.py); wall_seconds above is the engine's alone
+        "wall": ({k: round(v, 6) for k, v in sim.wall_times.split().items()} if sim.wall_times is not None
+                 else None),
     }
 
 
@@ -180,12 +185,19 @@ def print_summary(summary: dict, stream=sys.stdout) -> None:
         f"scene {summary['scene']}: engine {summary['engine']}, N = {summary['n']}, stopped at {summary['stop_reason']}",
         f"  t = {summary['time']:.6g}, collisions = {summary['collisions']} "
         f"({summary['collisions_per_particle']:.4g} per particle)",
-        f"  wall {summary['wall_seconds']:.3g} s, {summary['collisions_per_second']:.3g} collisions/s",
+        f"  engine {summary['wall_seconds']:.3g} s, {summary['collisions_per_second']:.3g} collisions/s",
+        *([_wall_line(summary["wall"])] if summary.get("wall") else []),
         f"  T = {summary['temperature_translational']:.6g}, R = {summary['temperature_rotational']:.6g}, "
         f"R/T = {summary['ratio']:.4g} (theory {theory_text})",
         f"  energy balance (E + lost - E0)/E0 = {summary['energy_balance_relative_error']:.2e}",
     ]
     print("\n".join(lines), file=stream)
+
+
+def _wall_line(wall: dict) -> str:
+    """'wall 42.1 s: start 2.3, compile 20.1, melt 0.8, ...' (the phases that took 0.05 s or more)."""
+    parts = [f"{name} {wall[name]:.3g}" for name in wall if name != "total" and wall[name] >= 0.05]
+    return f"  wall {wall['total']:.3g} s" + (f": {', '.join(parts)} s" if parts else "")
 
 
 class RunFailed(RuntimeError):
@@ -194,12 +206,14 @@ class RunFailed(RuntimeError):
 
 def _finish(sim, out_dir: Path | None, quiet: bool) -> dict:
     """summary.json and energy.png (written whole or not at all), and the summary printed."""
-    summary = summary_of(sim)
     if out_dir is not None:
         from .observers.energy_log import read_energy_log
         from .plots import energy_figure
 
-        energy_figure(sim.scene, read_energy_log(out_dir / "log.h5"), out_dir / "energy.png")
+        with sim._phase("writing"):
+            energy_figure(sim.scene, read_energy_log(out_dir / "log.h5"), out_dir / "energy.png")
+    summary = summary_of(sim)
+    if out_dir is not None:
         # last: a run is complete exactly when its summary is there (granular sweep --resume)
         write_text_safely(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if not quiet:
@@ -254,16 +268,21 @@ def start_run(scene: Scene, out_dir: Path | None, progress: bool = False, overwr
     :func:`run_simulation`. A folder that holds a run's outputs is refused
     (:class:`OutputsExist`) unless ``overwrite``, which removes them first. ``stop``, set by a
     signal handler, ends the run at its next stop with a checkpoint (simulation.Interrupted)."""
+    from .walltime import WallTimes
+
+    wall_times = WallTimes()
     if out_dir is not None:
         out_dir = Path(out_dir)
         if overwrite:
             clear_outputs(out_dir)
         else:
             refuse_existing(out_dir)
-    init_taichi(scene.engine.arch)
-    reserve = _open_folder(out_dir) if out_dir is not None else None
+    with wall_times.phase("start"):
+        init_taichi(scene.engine.arch)
+        reserve = _open_folder(out_dir) if out_dir is not None else None
     try:
-        sim = build_simulation(scene, out_dir, progress=progress)
+        with wall_times.phase("start"):
+            sim = build_simulation(scene, out_dir, progress=progress, wall_times=wall_times)
     except Exception as err:
         if reserve is not None:
             reserve.release()
@@ -336,8 +355,12 @@ def start_resume(out_dir: Path, run_overrides: Sequence[str] = (), progress: boo
         toml, overrides, name = read_parameters(log)
         if not _same_scene(scene, load_scene_text(toml, name, overrides)):
             raise CheckpointError(f"{ck.path}: its scene is not the one of {log}; it belongs to another run")
-    init_taichi(scene.engine.arch)
-    sim = build_simulation(scene, out_dir, progress=progress, resume=ck)
+    from .walltime import WallTimes
+
+    wall_times = WallTimes()
+    with wall_times.phase("start"):
+        init_taichi(scene.engine.arch)
+        sim = build_simulation(scene, out_dir, progress=progress, resume=ck, wall_times=wall_times)
     if sim.stop_reached():
         sim.close(failed=False)
         return None

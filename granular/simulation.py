@@ -27,6 +27,7 @@ Order of one pass of :meth:`Simulation.run`:
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime
 import math
@@ -96,6 +97,7 @@ class Simulation:
     resumed: bool = False  # restored from a checkpoint: the start is not observed again
     stop_request: StopRequest = field(default_factory=StopRequest)
     reserve: "SpaceReserve | None" = None  # given back when a write fails (outputs.SpaceReserve)
+    wall_times: "WallTimes | None" = None  # the wall time split into phases (walltime.py), if kept
     _observables: dict | None = None
 
     @property
@@ -183,8 +185,12 @@ class Simulation:
         if any(obs.needs_state for obs in due):
             self.engine.synchronise()
         for obs in due:
-            obs.observe(self)
+            with self._phase("rendering" if type(obs).__module__.startswith("granular.render") else "writing"):
+                obs.observe(self)
             obs.trigger.passed(now, s)
+
+    def _phase(self, name: str):
+        return self.wall_times.phase(name) if self.wall_times is not None else contextlib.nullcontext()
 
     def _notify_stop(self, force: bool = False) -> None:
         self._notify(self.engine.time, self.engine.collisions_per_particle, force=force)
@@ -247,7 +253,8 @@ class Simulation:
         if self.checkpoints is None:
             return
         if self.checkpoints.due(self.engine.collisions_per_particle):
-            self.checkpoint()
+            with self._phase("writing"):
+                self.checkpoint()
 
     def run(self) -> None:
         """Run to the scene's stop; observers see t = 0 (unless the run was restored from a
@@ -263,8 +270,9 @@ class Simulation:
             while True:
                 t_stop, s_stop, times = self._next_stop()
                 until_collisions = math.ceil(s_stop * self.n / 2 - 1e-9) if math.isfinite(s_stop) else math.inf
-                readings = self.engine.advance(until_time=t_stop, until_collisions=until_collisions,
-                                               observe_times=times, sync=False)
+                with self._phase("engine"):
+                    readings = self.engine.advance(until_time=t_stop, until_collisions=until_collisions,
+                                                   observe_times=times, sync=False)
                 self.wall_seconds += wallclock.perf_counter() - start
                 for reading in readings:
                     self._observables = reading
@@ -276,7 +284,8 @@ class Simulation:
                     self.engine.synchronise()
                     self._notify_stop(force=True)
                     if self.checkpoints is not None:
-                        self.checkpoint()
+                        with self._phase("writing"):
+                            self.checkpoint()
                     break
                 self._notify_stop()
                 self._after_stop()
