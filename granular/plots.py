@@ -36,9 +36,14 @@ def asymptote_amplitude(scene, t_end: float, T0: float, R0: float) -> float | No
     return T1 * t0 ** 2
 
 
-def energy_figure(scene, log: dict, path: Path) -> None:
+def energy_figure(scene, log: dict, path: Path) -> list[str]:
     """Write the figure of a run's log to ``path`` (PNG): T and R, R/T, and the cumulants
-    (granular.cumulants) where the log has them ([log] cumulants)."""
+    (granular.cumulants) where the log has them ([log] cumulants). Where the theory does not
+    cover the scene (theory.not_covered), no theory curves, and a note that says why.
+
+    Returns:
+        The labels of the lines and the texts drawn (for tests).
+    """
     t, T, R = log["time"], log["temperature_translational"], log["temperature_rotational"]
     T0, R0 = float(T[0]), float(R[0])
     c = scene.collision
@@ -51,13 +56,19 @@ def energy_figure(scene, log: dict, path: Path) -> None:
     tau = G * math.sqrt(T0) * t  # the paper's time unit
     positive = t > 0
     tt = np.geomspace(max(t[positive].min(), 1e-12), t.max(), 400) if positive.any() else np.array([0.0])
-    Tt, Rt = theory_curves(scene, tt, T0, R0)
+    outside = theory.not_covered(c, scene.system.packing_fraction)
+    Tt, Rt = theory_curves(scene, tt, T0, R0) if outside is None else (np.full_like(tt, np.nan),) * 2
     tau_t = G * math.sqrt(T0) * tt
     ax.loglog(tau[positive], T[positive], "o", ms=3, color="C1", label="T  (simulation)")
     ax.loglog(tau[positive], R[positive], "s", ms=3, color="C0", label="R  (simulation)")
-    ax.loglog(tau_t, Tt, "-", color="C1", lw=1.2, label="T  (two-temperature theory)")
-    ax.loglog(tau_t, Rt, "-", color="C0", lw=1.2, label="R  (theory)")
-    amplitude = asymptote_amplitude(scene, float(tt[-1]), T0, R0)
+    if outside is None:
+        ax.loglog(tau_t, Tt, "-", color="C1", lw=1.2, label="T  (two-temperature theory)")
+        ax.loglog(tau_t, Rt, "-", color="C0", lw=1.2, label="R  (theory)")
+    else:  # say so, rather than draw curves that look like a prediction
+        for axis in (ax, bx):
+            axis.text(0.02, 0.02, f"no theory curves: {outside}", transform=axis.transAxes, fontsize=8,
+                      wrap=True)
+    amplitude = asymptote_amplitude(scene, float(tt[-1]), T0, R0) if outside is None else None
     if amplitude is not None:
         r = theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, scene.system.inertia_factor)
         late = tt > tt[-1] / 1e3
@@ -71,9 +82,10 @@ def energy_figure(scene, log: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     with np.errstate(divide="ignore", invalid="ignore"):
         bx.semilogx(tau[positive], (R / T)[positive], "o", ms=3, color="C2", label="R/T (simulation)")
-        bx.semilogx(tau_t, Rt / Tt, "-", color="C2", lw=1.2, label="R/T (theory)")
+        if outside is None:
+            bx.semilogx(tau_t, Rt / Tt, "-", color="C2", lw=1.2, label="R/T (theory)")
     r = theory.asymptotic_ratio(c.normal_restitution, c.tangential_restitution, scene.system.inertia_factor)
-    if math.isfinite(r):
+    if math.isfinite(r) and outside is None:
         bx.axhline(r, color="k", ls=":", lw=0.9, label=f"asymptotic ratio r = {r:.4g}")
     bx.set_xlabel(r"$\tau = G\,\sqrt{T(0)}\;t$")
     bx.set_ylabel("R / T")
@@ -91,4 +103,7 @@ def energy_figure(scene, log: dict, path: Path) -> None:
         cx.set_title("beyond the Maxwellian (docs/beyond-maxwellian.md)", fontsize=9)
         cx.legend(fontsize=8)
     fig.savefig(path, dpi=120)
+    drawn = [text.get_text() for axis in axes for text in axis.texts] + \
+        [line.get_label() for axis in axes for line in axis.get_lines()]
     plt.close(fig)
+    return drawn

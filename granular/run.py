@@ -149,6 +149,10 @@ def summary_of(sim) -> dict:
     e_now = obs["kinetic_energy_translational"] + obs["kinetic_energy_rotational"]
     e0 = 1.5 * s.n * sum(sim.initial_temperatures)
     ratio_theory = sim.ratio_theory
+    outside = theory.not_covered(c, s.packing_fraction)
+    if outside is not None:  # no number that reads as a prediction
+        ratio_theory = math.nan
+        T_s = R_s = math.nan
     return {
         "scene": scene.name,
         "engine": sim.engine.name,
@@ -166,7 +170,9 @@ def summary_of(sim) -> dict:
         "temperature_rotational": R,
         "ratio": R / T if T > 0 else math.nan,
         "ratio_theory": ratio_theory if math.isfinite(ratio_theory) else None,
-        "theory_at_same_collisions": {"temperature_translational": float(T_s), "temperature_rotational": float(R_s)},
+        "theory_at_same_collisions": ({"temperature_translational": float(T_s), "temperature_rotational": float(R_s)}
+                                      if outside is None else None),
+        "theory_not_covering": outside,
         "energy_lost": obs["energy_lost"],
         "energy_balance_relative_error": (e_now + obs["energy_lost"] - e0) / e0,
         "total_momentum": [float(x) for x in obs["total_momentum"]],
@@ -180,7 +186,9 @@ def summary_of(sim) -> dict:
 
 def print_summary(summary: dict, stream=sys.stdout) -> None:
     ratio_theory = summary["ratio_theory"]
-    theory_text = f"{ratio_theory:.4g}" if ratio_theory is not None else "inf (spins never change)"
+    theory_text = f"theory {ratio_theory:.4g}" if ratio_theory is not None else "theory inf (spins never change)"
+    if summary.get("theory_not_covering"):
+        theory_text = f"no theory for {summary['theory_not_covering']}"
     lines = [
         f"scene {summary['scene']}: engine {summary['engine']}, N = {summary['n']}, stopped at {summary['stop_reason']}",
         f"  t = {summary['time']:.6g}, collisions = {summary['collisions']} "
@@ -188,7 +196,7 @@ def print_summary(summary: dict, stream=sys.stdout) -> None:
         f"  engine {summary['wall_seconds']:.3g} s, {summary['collisions_per_second']:.3g} collisions/s",
         *([_wall_line(summary["wall"])] if summary.get("wall") else []),
         f"  T = {summary['temperature_translational']:.6g}, R = {summary['temperature_rotational']:.6g}, "
-        f"R/T = {summary['ratio']:.4g} (theory {theory_text})",
+        f"R/T = {summary['ratio']:.4g} ({theory_text})",
         f"  energy balance (E + lost - E0)/E0 = {summary['energy_balance_relative_error']:.2e}",
     ]
     print("\n".join(lines), file=stream)

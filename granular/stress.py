@@ -121,7 +121,8 @@ def _plateau_check(reference: float, reference_error: float, settle_efolds: floa
         tolerance = 3.0 * noise * tolerance_scale()
         ok = abs(mean - reference) < tolerance
         return ok, (f"R/T = {mean:.4g} over s = {s[settled][0]:.0f} .. {s[settled][-1]:.0f} against the measured "
-                    f"{reference:.4g} (within {tolerance / reference:.1%}; Maxwellian r {r['ratio_theory']:.4g})")
+                    f"{reference:.4g} (within {tolerance / reference:.1%}; Maxwellian r "
+                    f"{r['ratio_theory'] if r['ratio_theory'] is not None else math.nan:.4g})")
     return check
 
 

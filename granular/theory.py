@@ -198,3 +198,24 @@ def sonine_ratio(normal_restitution: float, tangential_restitution: float, inert
     rho = p1 / p2
     c = (co.A * rho - co.C) / (2.0 * co.B)
     return c + math.sqrt(c * c + rho)
+
+
+DENSE_PACKING = 0.25  # above it, the homogeneous Enskog-Maxwellian theory is not to be trusted
+
+
+def not_covered(collision, packing_fraction: float) -> str | None:
+    """Why the two-temperature theory does not describe a scene, or None where it does.
+
+    Args:
+        collision: the scene's [collision] (``friction``: Walton's Coulomb friction, or None).
+        packing_fraction: phi.
+
+    Returns:
+        A short reason ("Walton friction (mu = 0.3): the theory is for a constant beta"), or None.
+    """
+    if getattr(collision, "friction", None) is not None:
+        return f"Walton friction (mu = {collision.friction:g}): the theory is for a constant beta"
+    if packing_fraction > DENSE_PACKING:
+        return (f"a dense gas (phi = {packing_fraction:g} > {DENSE_PACKING:g}): the theory is for a dilute, "
+                f"homogeneous gas")
+    return None

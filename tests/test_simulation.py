@@ -111,3 +111,33 @@ def test_the_summary_gives_the_whole_wall_time_split_into_its_phases(tmp_path):
     assert 0.5 * elapsed < wall["total"] < elapsed      # (the rest: Python's imports, reading the scene)
     assert wall["compile"] > 0 and wall["rendering"] > 0 and wall["writing"] > 0 and wall["melt"] > 0
     assert f"wall {wall['total']:.3g} s: " in result.stdout and "compile" in result.stdout
+
+
+def test_where_the_theory_does_not_cover_a_scene_the_summary_and_the_plot_say_so(tmp_path):
+    """Walton friction (mu = 0.3, beta0 = 0.4): no 'theory 1' that reads as a prediction, in the
+    summary, its printed line or the plot; a plain scene keeps its theory."""
+    import io
+
+    from granular.api import simulate
+    from granular.observers.energy_log import read_energy_log
+    from granular.plots import energy_figure
+    from granular.run import print_summary
+
+    from conftest import make_scene
+
+    scene = make_scene(n=200, phi=0.1, e=0.9, beta=0.4, extra="friction = 0.3",
+                       until="until_collisions_per_particle = 2.0")
+    summary = simulate(scene, tmp_path / "f", quiet=True).summary
+    assert summary["ratio_theory"] is None and summary["theory_at_same_collisions"] is None
+    assert "friction" in summary["theory_not_covering"]
+    printed = io.StringIO()
+    print_summary(summary, printed)
+    assert "theory 1" not in printed.getvalue() and "no theory for Walton friction" in printed.getvalue()
+    drawn = energy_figure(scene, read_energy_log(tmp_path / "f" / "log.h5"), tmp_path / "f.png")
+    assert not any("theory" in d and "no theory" not in d for d in drawn), drawn
+    assert any(d.startswith("no theory curves: Walton friction") for d in drawn)
+    plain = make_scene(n=200, phi=0.1, e=0.9, beta=0.4, until="until_collisions_per_particle = 2.0")
+    summary = simulate(plain, tmp_path / "p", quiet=True).summary
+    assert summary["ratio_theory"] > 0 and summary["theory_not_covering"] is None
+    assert any("R/T (theory)" == d for d in energy_figure(plain, read_energy_log(tmp_path / "p" / "log.h5"),
+                                                          tmp_path / "p.png"))

@@ -22,7 +22,7 @@ from granular.sweep.table import SUMMARY_NUMBERS, flatten
 from conftest import scene_text
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMING = ("wall_seconds", "collisions_per_second")   # the only fields two runs of a point may differ in
+TIMING = ("wall_seconds", "collisions_per_second")   # the only fields two runs of a point may differ in (and wall.*)
 GRID = {"collision.tangential_restitution": [-0.5, 0.5], "system.seed": [1, 2]}
 
 SWEEP = """scene = "tiny.toml"
@@ -59,7 +59,7 @@ def read_csv(path: Path) -> pd.DataFrame:
 def physics(row: dict) -> dict:
     """A row without its timings and its place on disk (empty cells as None)."""
     return {k: None if isinstance(v, float) and np.isnan(v) else v for k, v in row.items()
-            if k not in TIMING and k != "run"}
+            if k not in TIMING and not k.startswith("wall.") and k != "run"}
 
 
 def log_series(path: Path) -> dict:
