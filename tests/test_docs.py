@@ -87,3 +87,39 @@ def test_tutorial_examples_run(tmp_path, monkeypatch, capsys):
     examples = {p.stem for p in (DOCS / "examples").glob("*.py")}
     tutorial = (DOCS / "tutorial.md").read_text()
     assert examples == set(re.findall(r"literalinclude\} examples/(\w+)\.py", tutorial))
+
+
+def tutorial_commands() -> list[str]:
+    """Every shell command of docs/tutorial.md's code blocks, in order (a ``\\`` line joined to
+    the next; comments cut), but the install and docs-build ones (pip, sphinx)."""
+    commands, block = [], []
+    lines = (DOCS / "tutorial.md").read_text().splitlines()
+    for line in lines + [""]:
+        if line.startswith("    ") and not block or block and block[-1].endswith("\\"):
+            block.append(line.strip())
+            continue
+        if block:
+            text = " ".join(part.rstrip("\\").strip() for part in block)
+            block = []
+            text = text.split("  #")[0].strip()
+            if text.startswith("granular "):
+                commands.append(text)
+        if line.startswith("    "):
+            block.append(line.strip())
+    return commands
+
+
+def test_the_tutorial_commands_run_as_printed_in_order_in_an_empty_folder(tmp_path):
+    """Each `granular ...` line of the tutorial, in its order, in an empty folder: every one
+    exits 0 (the second run of fig1 was refused, its folder held the first's outputs)."""
+    import os
+    import shlex
+
+    commands = tutorial_commands()
+    assert len(commands) >= 8 and commands[0].startswith("granular run")
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    for command in commands:
+        program = f"{shlex.quote(sys.executable)} -m granular.cli" + command[len("granular"):]
+        result = subprocess.run(["bash", "-c", program], cwd=tmp_path, capture_output=True, text=True,
+                                timeout=600, env=env)
+        assert result.returncode == 0, (command, result.stderr[-2000:])
