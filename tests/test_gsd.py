@@ -205,3 +205,39 @@ def test_a_resumed_run_cuts_the_gsd_file_back_and_ends_with_the_same_frames(tmp_
         assert len(a) == len(b) == 17, name  # s = 0, 0.25, ..., 4
         for key in ("step", "time", "box_length", "position", "velocity", "angular_velocity"):
             assert np.array_equal(getattr(a, key), getattr(b, key)), (name, key)
+
+
+def test_a_very_cold_gas_keeps_its_velocities_in_units_said_in_the_file(tmp_path):
+    """T = 1e-164 (speeds ~1e-82, below float32's range): the frame stores velocities and spins
+    in units of their rms (log/granular/velocity_unit, spin_unit, f64), not silent zeros; a warm
+    frame keeps physical units (unit 1). Both read back physical."""
+    from types import SimpleNamespace
+
+    from granular.observers.gsd_snapshots import read_gsd_snapshots
+    from granular.state import State
+
+    scene = make_scene(n=50, phi=0.1)
+    rng = np.random.default_rng(4)
+    L = scene.system.box_length
+    r = rng.random((50, 3)) * L
+    path = tmp_path / "cold.gsd"
+    obs = GSDSnapshots(path, scene, EveryCollisions(1.0))
+    expected = []
+    for speed in (1.0, 1e-82):
+        v, w = rng.normal(size=(50, 3)) * speed, rng.normal(size=(50, 3)) * speed * 3
+        state = State.from_numpy(r, v, w, L, 0.4)
+        sim = SimpleNamespace(state=state, observables=lambda: dict(
+            collisions=0, time=1.0, collisions_per_particle=0.0, temperature_translational=speed ** 2,
+            temperature_rotational=speed ** 2))
+        obs.observe(sim)
+        expected.append((state.physical_velocity(), state.physical_spin()))
+    obs.close()
+    with gsd.hoomd.open(str(path)) as traj:
+        assert float(traj[0].log["granular/velocity_unit"][0]) == 1.0
+        cold = traj[1]
+        assert 1e-83 < float(cold.log["granular/velocity_unit"][0]) < 1e-81
+        assert np.all(np.abs(cold.particles.velocity) > 0)
+    frames = read_gsd_snapshots(path)
+    for i, (v, w) in enumerate(expected):
+        np.testing.assert_allclose(frames.velocity[i], v, rtol=1e-6)
+        np.testing.assert_allclose(frames.angular_velocity[i], w, rtol=1e-6)

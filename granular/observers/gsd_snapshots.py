@@ -20,6 +20,10 @@ kill. Physical units (diameter = mass = 1)::
     log/particles/angular_velocity   w in the space frame, (N, 3), single precision
     log/granular/time, log/granular/collisions_per_particle, log/granular/temperature_translational,
     log/granular/temperature_rotational      f64 scalars
+    log/granular/velocity_unit, log/granular/spin_unit   f64 scalars: the unit of the frame's
+                                  velocity, and of its angular_velocity and angmom: 1 (physical),
+                                  or their rms where that is below 1e-12 (a very cold gas, whose
+                                  values float32 would flush to 0)
 
 HOOMD has no field for angular velocities: ``log/particles/angular_velocity`` holds them (OVITO
 loads ``log/particles/*`` as particle properties), and ``angmom`` holds the same spins in
@@ -69,6 +73,23 @@ def hoomd_position(position: np.ndarray, box_length: float) -> np.ndarray:
     p = (wrap(position, box_length) - 0.5 * box_length).astype(np.float32)
     half = np.float32(0.5 * box_length)
     return np.where(p >= half, p - np.float32(box_length), p)
+
+
+# below this rms (a gas cooled for many decades), a frame's velocities or spins are stored in
+# units of their rms: float32 keeps 7 digits of them instead of flushing them to 0
+SMALLEST_PHYSICAL = 1e-12
+
+
+def stored_unit(values: np.ndarray) -> float:
+    """The unit a frame's velocities (or spins) are stored in: 1 (physical), or their rms where
+    that is below :data:`SMALLEST_PHYSICAL` (and not 0)."""
+    rms = float(np.sqrt(np.mean(np.square(values)))) if values.size else 0.0
+    return rms if 0.0 < rms < SMALLEST_PHYSICAL else 1.0
+
+
+def _unit(frame, name: str) -> float:
+    key = f"granular/{name}"
+    return float(frame.log[key][0]) if key in frame.log else 1.0
 
 
 def cut_frames(path: Path, frames: int) -> None:
@@ -135,7 +156,10 @@ class GSDSnapshots(Observer):
         p.typeid = np.zeros(state.n, dtype=np.uint32)
         p.type_shapes = [{"type": "Sphere", "diameter": 1.0}]
         p.position = hoomd_position(state.wrapped_position(), L)
-        p.velocity = state.physical_velocity()
+        velocity = state.physical_velocity()
+        v_unit, w_unit = stored_unit(velocity), stored_unit(spin)
+        spin = spin / w_unit
+        p.velocity = velocity / v_unit
         if quat is not None:
             p.orientation = quat
         p.angmom = hoomd_angmom(spin, quat, self.inertia)
@@ -145,6 +169,8 @@ class GSDSnapshots(Observer):
         f.log["particles/angular_velocity"] = spin.astype(np.float32)
         for key in ("time", "collisions_per_particle", "temperature_translational", "temperature_rotational"):
             f.log[f"granular/{key}"] = np.array([obs[key]], dtype=np.float64)
+        f.log["granular/velocity_unit"] = np.array([v_unit], dtype=np.float64)
+        f.log["granular/spin_unit"] = np.array([w_unit], dtype=np.float64)
         return f
 
     def observe(self, sim) -> None:
@@ -203,7 +229,9 @@ def read_gsd_snapshots(path: Path | str) -> SnapshotFrames:
         time=np.array([float(f.log["granular/time"][0]) for f in frames]),
         box_length=L,
         position=wrap(position + 0.5 * L[:, None, None], L[:, None, None]),
-        velocity=stack(f.particles.velocity for f in frames),
-        angular_velocity=stack(f.log["particles/angular_velocity"] for f in frames),
+        velocity=stack(np.asarray(f.particles.velocity, dtype=np.float64) * _unit(f, "velocity_unit")
+                       for f in frames),
+        angular_velocity=stack(np.asarray(f.log["particles/angular_velocity"], dtype=np.float64)
+                               * _unit(f, "spin_unit") for f in frames),
         orientation=stack(f.particles.orientation for f in frames) if has_orientation else None,
     )
