@@ -423,3 +423,34 @@ def test_rerender_refuses_to_overwrite_an_earlier_render(overridden_run, tmp_pat
     assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--frames", "0:1", "--out", out,
                      "--overwrite") == 0
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "snapshot_00000.png"]
+
+
+@pytest.mark.parametrize("width, height", [(320, 180), (640, 360), (1280, 720)])
+def test_the_caption_is_laid_out_for_the_frame_size(width, height):
+    """Numerically, at the tutorial's quick-look size and larger: caption lines that do not
+    overlap each other or the title, a tick-label row of the inset that leaves room for its
+    axis name, tick labels that fit left of the plot, panels that do not overlap."""
+    from granular.render import caption
+    from granular.render.colour import LABELS
+
+    settings = RenderSettings(width=width, height=height, colouring="rotational_energy")
+    layout = caption._layout(settings, width, height, "a title", with_info=True)
+    unit = layout.unit
+    assert layout.caption_top >= layout.pad + caption.line_height(caption.title_font(unit))
+    assert layout.caption_step >= caption.line_height(caption.body_font(unit))
+    assert layout.caption[3] >= layout.caption_top + 3 * layout.caption_step
+    left, right, top, bottom = caption._plot_margins(unit)
+    small = caption.small_font(unit)
+    assert bottom >= 3 + 2 * caption.line_height(small) + 1   # ticks, a row of labels, then 't'
+    assert left >= small.getlength("1e-10") + 4
+    px0, px1, py0, py1 = caption._plot_area(layout.inset, unit)
+    assert px1 - px0 >= 40 and py1 - py0 >= 20
+
+    def apart(a, b):
+        return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+    assert apart(layout.caption, layout.inset) and apart(layout.caption, layout.legend)
+    assert apart(layout.legend, layout.inset)
+    assert all(0 <= v <= s for box in (layout.caption, layout.inset, layout.legend)
+               for v, s in zip(box, (width, height, width, height)))
+    assert "\u27e8" not in LABELS["rotational_energy"]  # a glyph DejaVu Sans does not have

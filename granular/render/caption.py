@@ -38,6 +38,25 @@ class FrameInfo:
     history: list[tuple[float, float, float]] = field(default_factory=list)  # (t, T, R) so far
 
 
+def line_height(f: ImageFont.FreeTypeFont) -> int:
+    """Pixels from the top of a line of ``f`` to the bottom of its descenders."""
+    ascent, descent = f.getmetrics()
+    return ascent + descent
+
+
+def small_font(unit: float) -> ImageFont.FreeTypeFont:
+    """The font of the legend's and inset's labels."""
+    return font(max(8, round(11 * unit)))
+
+
+def body_font(unit: float) -> ImageFont.FreeTypeFont:
+    return font(max(9, round(17 * unit)))
+
+
+def title_font(unit: float) -> ImageFont.FreeTypeFont:
+    return font(max(10, round(20 * unit)), bold=True)
+
+
 @functools.lru_cache(maxsize=16)
 def font(size: int, bold: bool = False) -> ImageFont.FreeTypeFont:
     import matplotlib
@@ -83,46 +102,58 @@ def _legend(draw: ImageDraw.ImageDraw, image: Image.Image, settings: RenderSetti
     if label is None:
         return
     small = font(max(9, round(13 * unit)))
-    pad = round(10 * unit)
+    pad = max(round(10 * unit), 2)
     if settings.colouring == "spin_direction":
         size = round(90 * unit)
-        x0, y0 = pad, h - pad - size - round(38 * unit)
+        below = max(round(16 * unit), line_height(small) + 1)  # one line of text under the wheel
+        x0, y0 = pad, h - pad - size - 2 * below - 2
         wheel = Image.fromarray(colour.colour_wheel(size), "RGBA")
         image.alpha_composite(wheel, (x0, y0))
         draw.text((x0 + size / 2, y0 - 2), "up", font=small, fill=DIM, anchor="md")
         draw.text((x0 + size + 3, y0 + size / 2), "right", font=small, fill=DIM, anchor="lm")
-        draw.text((x0, y0 + size + round(6 * unit)), "hue: spin axis on screen (white: along view)",
+        draw.text((x0, y0 + size + 2), "hue: spin axis on screen (white: along view)",
                   font=small, fill=TEXT)
-        draw.text((x0, y0 + size + round(22 * unit)),
+        draw.text((x0, y0 + size + 2 + below),
                   f"brightness: |\u03c9| / \u03c9_rms up to {settings.resolved_colour_range:g}",
                   font=small, fill=TEXT)
     else:
-        length, thick = round(220 * unit), round(14 * unit)
-        x0, y0 = pad, h - pad - thick - round(40 * unit)
+        length, thick = max(round(220 * unit), 80), round(14 * unit)
+        x0, y0 = pad, h - pad - thick - 5 - line_height(small)
         bar = colour.colour_bar(settings.resolved_colour_map, length, thick)
         image.paste(Image.fromarray(bar, "RGB"), (x0, y0))
         lo, hi = colour.legend_range(settings)
-        for frac in (0.0, 0.5, 1.0):
+        for frac, anchor in ((0.0, "la"), (0.5, "ma"), (1.0, "ra")):  # the end labels inside the bar's span
             x = x0 + frac * (length - 1)
             draw.line([(x, y0 + thick), (x, y0 + thick + 4)], fill=TEXT)
-            draw.text((x, y0 + thick + 5), f"{lo + frac * (hi - lo):g}", font=small, fill=TEXT, anchor="ma")
+            draw.text((x, y0 + thick + 5), f"{lo + frac * (hi - lo):g}", font=small, fill=TEXT, anchor=anchor)
         draw.text((x0, y0 - 4), label, font=small, fill=TEXT, anchor="ld")
 
 
 def _inset_frame(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], unit: float) -> None:
     """The inset's frame and axis names (the same in every frame)."""
     y1 = box[3]
-    small = font(max(8, round(11 * unit)))
+    small = small_font(unit)
     px0, px1, py0, py1 = _plot_area(box, unit)
     draw.rectangle([px0, py0, px1, py1], outline=DIM)
     draw.text((px0 + 4, py0 + 2), "T", font=small, fill=T_COLOUR)
-    draw.text((px0 + 4 + round(14 * unit), py0 + 2), "R", font=small, fill=R_COLOUR)
+    draw.text((px0 + 4 + max(round(14 * unit), math.ceil(small.getlength("T")) + 3), py0 + 2), "R", font=small,
+              fill=R_COLOUR)
     draw.text(((px0 + px1) / 2, y1 - 1), "t", font=small, fill=DIM, anchor="md")
+
+
+def _plot_margins(unit: float) -> tuple[int, int, int, int]:
+    """(left, right, top, bottom) margins of the inset's plot area: room for the tick labels
+    (``1e-10``) left, and below for a row of tick labels over the axis name ``t``."""
+    small = small_font(unit)
+    left = max(round(34 * unit), math.ceil(small.getlength("1e-10")) + 6)
+    bottom = max(round(18 * unit), 2 * line_height(small) + 5)
+    return left, max(round(8 * unit), 3), max(round(8 * unit), 2), bottom
 
 
 def _plot_area(box: tuple[int, int, int, int], unit: float) -> tuple[int, int, int, int]:
     x0, y0, x1, y1 = box
-    return x0 + round(34 * unit), x1 - round(8 * unit), y0 + round(8 * unit), y1 - round(18 * unit)
+    left, right, top, bottom = _plot_margins(unit)
+    return x0 + left, x1 - right, y0 + top, y1 - bottom
 
 
 def _inset_curves(draw: ImageDraw.ImageDraw, origin: tuple[int, int], box: tuple[int, int, int, int], history,
@@ -138,7 +169,7 @@ def _inset_curves(draw: ImageDraw.ImageDraw, origin: tuple[int, int], box: tuple
     t, T, R = np.ascontiguousarray(pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)].T)
     if len(t) < 2:
         return
-    small = font(max(8, round(11 * unit)))
+    small = small_font(unit)
     px0, px1, py0, py1 = _plot_area(box, unit)
     t, T, R = np.log10(t), np.log10(T), np.log10(np.maximum(R, 1e-300))
     tlo, thi = t[0], max(t[-1], t[0] + 1.0)
@@ -151,12 +182,15 @@ def _inset_curves(draw: ImageDraw.ImageDraw, origin: tuple[int, int], box: tuple
         return (px0 + (lt - tlo) / (thi - tlo) * (px1 - px0), py1 - (lv - vlo) / (vhi - vlo) * (py1 - py0))
 
     ox, oy = origin
-    step = max(1, math.ceil((vhi - vlo) / 4))
+    # as many tick labels as fit without touching: at most 4 on each axis
+    rows = max(1, min(4, int((py1 - py0) // (line_height(small) + 1))))
+    columns = max(1, min(4, int((px1 - px0) // (small.getlength("1e-10") + 4))))
+    step = max(1, math.ceil((vhi - vlo) / rows))
     for d in range(vlo, vhi + 1, step):
         _, y = xy(tlo, d)
         draw.line([(px0 - 3 - ox, y - oy), (px0 - ox, y - oy)], fill=DIM)
         draw.text((px0 - 4 - ox, y - oy), f"1e{d}", font=small, fill=DIM, anchor="rm")
-    tstep = max(1, math.ceil((thi - tlo) / 4))
+    tstep = max(1, math.ceil((thi - tlo) / columns))
     for d in range(math.ceil(tlo), math.floor(thi) + 1, tstep):
         x, _ = xy(d, vlo)
         draw.line([(x - ox, py1 - oy), (x - ox, py1 + 3 - oy)], fill=DIM)
@@ -178,22 +212,33 @@ class _Layout:
     caption: tuple[int, int, int, int] | None   # darkened box behind title and caption lines
     inset: tuple[int, int, int, int] | None
     legend: tuple[int, int, int, int] | None
+    caption_top: int = 0    # the first caption line's top
+    caption_step: int = 0   # from one caption line to the next
 
 
 def _layout(settings: RenderSettings, width: int, height: int, title: str, with_info: bool) -> _Layout:
     unit = height / 720.0
-    pad = round(10 * unit)
+    pad = max(round(10 * unit), 2)
     caption = inset = legend = None
+    # spacings scale with the frame, but never below what the fonts (which have a smallest
+    # size) need: lines that do not overlap at any size
+    top = pad + (max(round(30 * unit), line_height(title_font(unit)) + 2) if title else 0)
+    step = max(round(24 * unit), line_height(body_font(unit)) + 1)
     if settings.caption and with_info:
         lines = 3  # len(caption_lines(info))
-        high = (30 + 24 * lines) if title else (8 + 24 * lines)
-        caption = (0, 0, round(560 * unit), round(high * unit) + pad)
+        caption = (0, 0, min(width, max(round(560 * unit), 2 * pad + math.ceil(
+            body_font(unit).getlength("t = 1.234e+05     12.34 collisions per particle")))),
+            top + lines * step + pad)
     if settings.inset_plot and with_info:
-        iw, ih = round(300 * unit), round(190 * unit)
+        left, right, above, below = _plot_margins(unit)
+        iw, ih = max(round(300 * unit), left + right + 48), max(round(190 * unit), above + below + 24)
         inset = (width - iw - pad, height - ih - pad, width - pad, height - pad)
     if settings.legend and settings.colouring in colour.LABELS:
-        legend = (0, height - round(175 * unit), round(330 * unit), height)
-    return _Layout(unit, pad, caption, inset, legend)
+        label = font(max(9, round(13 * unit)))  # (the legend's font)
+        high = max(round(175 * unit), round(90 * unit) + 2 * (line_height(label) + 1) + 2 * pad + 6)
+        wide = max(round(330 * unit), math.ceil(label.getlength("hue: spin axis on screen (white: along view)")) + 2 * pad)
+        legend = (0, height - high, min(width, wide), height)
+    return _Layout(unit, pad, caption, inset, legend, top, step)
 
 
 def _title(settings: RenderSettings, info_title: str) -> str:
@@ -212,7 +257,7 @@ def _draw_static(arr: np.ndarray, settings: RenderSettings, layout: _Layout, tit
     draw = ImageDraw.Draw(image)
     unit, pad = layout.unit, layout.pad
     if title and (layout.caption is not None or settings.title):
-        draw.text((pad, pad), title, font=font(max(10, round(20 * unit)), bold=True), fill=TEXT)
+        draw.text((pad, pad), title, font=title_font(unit), fill=TEXT)
     if settings.legend:
         _legend(draw, image, settings, unit)
     if layout.inset is not None:
@@ -298,9 +343,8 @@ def compose(frame: np.ndarray, settings: RenderSettings, info: FrameInfo | None)
     for patch in _static_patches(settings, w, h, title, info is not None):
         _apply(frame, patch)
     if layout.caption is not None:
-        body = font(max(9, round(17 * layout.unit)))
-        y0 = layout.pad + (round(30 * layout.unit) if title else 0)
-        step = round(24 * layout.unit)
+        body = body_font(layout.unit)
+        y0, step = layout.caption_top, layout.caption_step
 
         def caption(draw, origin):
             for k, line in enumerate(caption_lines(info)):

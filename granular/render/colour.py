@@ -20,7 +20,7 @@ from .settings import RenderSettings
 LABELS = {
     "spin_direction": "spin axis on screen",
     "spin_magnitude": "|\u03c9| / \u03c9_rms",
-    "rotational_energy": "E_rot / \u27e8E_rot\u27e9",
+    "rotational_energy": "E_rot / mean E_rot",  # (DejaVu Sans has no angle brackets)
     "spin_view": "\u03c9 \u00b7 view / \u03c9_rms  (+: counter-clockwise)",
     "density": "local density / mean",
 }
