@@ -402,8 +402,11 @@ def test_rerender_uses_the_scene_as_it_ran(overridden_run):
 def test_gsd_snapshots_render_like_h5md_ones(overridden_run, tmp_path):
     from PIL import Image
 
-    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", tmp_path / "h5") == 0
-    assert _rerender(overridden_run / "snapshots.gsd", "--stills", "--out", tmp_path / "gsd") == 0
+    # (no caption: T and R from float32 velocities differ in their last printed digit)
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", tmp_path / "h5",
+                     "--set", "render.caption=false") == 0
+    assert _rerender(overridden_run / "snapshots.gsd", "--stills", "--out", tmp_path / "gsd",
+                     "--set", "render.caption=false") == 0
     h5 = sorted((tmp_path / "h5").glob("snapshot_*.png"))
     gsd = sorted((tmp_path / "gsd").glob("snapshot_*.png"))
     assert [p.name for p in h5] == [p.name for p in gsd] and len(h5) >= 3

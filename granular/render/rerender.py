@@ -264,9 +264,11 @@ def snapshot_source(path: Path, overrides: list[str], width: int | None = None, 
         raise
     if scene is not None:
         k = scene.system.inertia_factor
-    if all(observables.get(n) is None for n in OBSERVABLES[1:]):
+    # the run's energy log beside its snapshots, where the file has no observables (or, a GSD
+    # file, only one point a frame: the log has the whole history for the inset)
+    if path.suffix == ".gsd" or all(observables.get(n) is None for n in OBSERVABLES[1:]):
         sibling_log = path.with_name("log.h5")
-        if sibling_log.is_file():  # the run's energy log, beside its snapshots
+        if sibling_log.is_file():
             from ..observers.energy_log import read_energy_log
 
             log = read_energy_log(sibling_log)
