@@ -31,3 +31,14 @@ autodoc_typehints = "signature"
 
 html_theme = "alabaster"
 html_title = f"granular {version}"
+
+# Maths without a network: a MathJax 2 installed on this machine (Debian: apt-get install
+# libjs-mathjax; or GRANULAR_MATHJAX=/path/to/mathjax) is copied into the build and used instead
+# of the CDN's.
+import os  # noqa: E402
+
+for _local in (os.environ.get("GRANULAR_MATHJAX"), "/usr/share/javascript/mathjax"):
+    if _local and (Path(_local) / "MathJax.js").is_file():
+        html_static_path = [_local]  # its files land in _static/
+        mathjax_path = "MathJax.js?config=TeX-AMS-MML_HTMLorMML"
+        break
