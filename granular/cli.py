@@ -3,8 +3,9 @@ the shipped ``scenes``, ``render`` snapshots again, ``stress`` the engine, ``val
 physics, ``bench`` its speed.
 
 Exit status: 0 on success, 2 on a bad scene or bad arguments (message on stderr, nothing
-written), 1 on a failure during the run, 128 + the signal's number when SIGINT (130) or
-SIGTERM (143) stopped a run after writing a checkpoint.
+written), 1 on a failure during the run or an environment fault (no device, a read-only folder,
+a full disk: one line, every command alike, see ``_environment_fault``), 128 + the signal's
+number when SIGINT (130) or SIGTERM (143) stopped a run after writing a checkpoint.
 """
 
 from __future__ import annotations
@@ -15,7 +16,23 @@ import sys
 from pathlib import Path
 
 from ._version import __version__
+from .render import rerender
 from .scene import ENGINE_KINDS
+from .sweep import run as sweep
+
+
+# what `granular --help` says (plain text for a terminal; the module docstring is for the docs)
+DESCRIPTION = """Inelastic rough hard spheres (Huthmann & Zippelius 1997): run a scene, go on with a
+run, sweep a grid of scenes, render snapshots again, and check the program's physics and speed.
+'granular COMMAND --help' tells more of each command."""
+
+EXIT_STATUSES = """exit status (every command):
+  0    done
+  1    a failure during the run, or an environment fault (no device, a read-only
+       folder, a full disk): one line on stderr, what was written is kept whole
+  2    bad input (a bad scene, bad arguments): one line on stderr, nothing written
+  130  stopped by SIGINT (143: SIGTERM) after writing a checkpoint
+       ('granular resume DIR' goes on)"""
 
 
 def _add_run(sub) -> None:
@@ -86,7 +103,10 @@ def _guarded(job) -> int:
 
     try:
         job()
-    except (SceneError, OutputsExist, CheckpointError) as err:
+    except OutputsExist as err:
+        _error(err.command_line())
+        return 2
+    except (SceneError, CheckpointError) as err:
         _error(str(err))
         return 2
     except (RunFailed, NoDevice) as err:  # an absent device is an environment fault
@@ -296,7 +316,8 @@ def _bench(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="granular", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="granular", description=DESCRIPTION, epilog=EXIT_STATUSES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command")
     _add_run(sub)
@@ -305,18 +326,27 @@ def main(argv: list[str] | None = None) -> int:
     _add_stress(sub)
     _add_validate(sub)
     _add_bench(sub)
-    from .render import rerender
-    from .sweep import run as sweep
-
     sweep.add_arguments(sub.add_parser("sweep", help="every combination of a grid of scene values, one run each "
                                                      "(on Dask workers)"))
 
-    rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from an H5MD snapshot file"))
+    rerender.add_arguments(sub.add_parser("render", help="re-render stills or a movie from a run's H5MD or GSD snapshots"))
     from .analysis import command as analyse
 
     analyse.add_arguments(sub.add_parser("analyse", help="clustering analysis of a snapshot file (S(k), thermal "
                                                          "temperature, modes, clusters, distributions)"))
     args = parser.parse_args(argv)
+    try:
+        status = _dispatch(parser, args)
+    except Exception as err:
+        return _environment_fault(err)
+    try:
+        sys.stdout.flush()  # (a full or closed standard output fails here, not at exit)
+    except OSError as err:
+        return _environment_fault(err, "the standard output")
+    return status
+
+
+def _dispatch(parser: argparse.ArgumentParser, args) -> int:
     if args.command == "run":
         return _run(args)
     if args.command == "resume":
@@ -328,6 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "render":
         return rerender.run(args)
     if args.command == "analyse":
+        from .analysis import command as analyse
+
         return analyse.run(args)
     if args.command == "stress":
         return _stress(args)
@@ -338,6 +370,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.print_help()
     return 2
 
+
+def _environment_fault(err: Exception, where: str | None = None) -> int:
+    """Every command ends alike on an environment fault (a read-only folder, a full disk, no
+    permission, an I/O error; also on the standard output): one line and exit 1. Any other
+    error is raised on (a bug, with its traceback)."""
+    from .outputs import write_fault
+
+    fault = write_fault(err)
+    if fault is None:
+        raise err
+    where = where or getattr(err, "filename", None)
+    _error(f"cannot write {where}: {fault}" if where else f"{fault} ({err})")
+    try:  # what is left in the standard output's buffer goes nowhere: the exit is quiet
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return 1
 
 if __name__ == "__main__":
     sys.exit(main())

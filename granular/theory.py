@@ -131,7 +131,7 @@ def temperatures_vs_time(t, normal_restitution: float, tangential_restitution: f
     t_grid = np.concatenate([[0.0], np.cumsum(0.5 * (dtds[1:] + dtds[:-1]) * np.diff(s_grid))])
     if np.any(t > t_grid[-1]):
         raise ValueError("time beyond the range of the theory grid")
-    logT = np.interp(t, t_grid, np.log(Ts))
+    logT = np.interp(t, t_grid, np.log(np.maximum(Ts, 1e-300)))  # (a smooth gas's T underflows far out)
     logR = np.interp(t, t_grid, np.log(np.maximum(Rs, 1e-300)))
     return np.exp(logT), np.exp(logR)
 
@@ -280,3 +280,22 @@ def crossing_time(t: np.ndarray, hot: np.ndarray, cold: np.ndarray) -> float:
         return math.nan
     i = below[0]
     return float(t[i - 1] + (t[i] - t[i - 1]) * d[i - 1] / (d[i - 1] - d[i]))
+DENSE_PACKING = 0.25  # above it, the homogeneous Enskog-Maxwellian theory is not to be trusted
+
+
+def not_covered(collision, packing_fraction: float) -> str | None:
+    """Why the two-temperature theory does not describe a scene, or None where it does.
+
+    Args:
+        collision: the scene's [collision] (``friction``: Walton's Coulomb friction, or None).
+        packing_fraction: phi.
+
+    Returns:
+        A short reason ("Walton friction (mu = 0.3): the theory is for a constant beta"), or None.
+    """
+    if getattr(collision, "friction", None) is not None:
+        return f"Walton friction (mu = {collision.friction:g}): the theory is for a constant beta"
+    if packing_fraction > DENSE_PACKING:
+        return (f"a dense gas (phi = {packing_fraction:g} > {DENSE_PACKING:g}): the theory is for a dilute, "
+                f"homogeneous gas")
+    return None

@@ -359,3 +359,101 @@ def test_rerender_from_h5md(tmp_path):
     assert_frames_are(stills, decoded(tmp_path / "out" / "movie.mp4"), (0, 1, 2))
     bad = parser.parse_args([str(path), "--set", "render.colouring=nope"])
     assert rerender.run(bad) == 2
+
+
+# ---------------------------------------------------------------- re-rendering a run's snapshots
+
+@pytest.fixture(scope="module")
+def overridden_run(tmp_path_factory):
+    """A run of a 200-sphere scene made with --set system.n=150 and collision.normal_restitution=0.7,
+    snapshots in both formats."""
+    from granular.api import load_scene, simulate
+
+    folder = tmp_path_factory.mktemp("rerun")
+    (folder / "s.toml").write_text(scene_text(200, 0.1, 0.9, 0.0, until="until_collisions_per_particle = 2")
+                                   + "[snapshots]\nevery_collisions_per_particle = 1.0\nformat = \"both\"\n"
+                                     "[render]\nwidth = 96\nheight = 64\n")
+    scene = load_scene(folder / "s.toml", ["system.n=150", "collision.normal_restitution=0.7",
+                                           "render.colouring=spin_magnitude"])
+    simulate(scene, folder / "run", quiet=True)
+    return folder / "run"
+
+
+def _rerender(*argv) -> int:
+    from granular.render import rerender
+
+    parser = argparse.ArgumentParser()
+    rerender.add_arguments(parser)
+    return rerender.run(parser.parse_args([str(a) for a in argv]))
+
+
+def test_rerender_uses_the_scene_as_it_ran(overridden_run):
+    """The stored --set overrides are applied again (N, e, and the render settings)."""
+    from granular.render.rerender import snapshot_source
+
+    for name in ("snapshots.h5md", "snapshots.gsd"):
+        source = snapshot_source(overridden_run / name, [])
+        assert source.scene.system.n == 150 and source.scene.collision.normal_restitution == 0.7, name
+        assert source.settings.colouring == "spin_magnitude", name
+        again = snapshot_source(overridden_run / name, ["render.colouring=spin_view"])
+        assert again.settings.colouring == "spin_view"
+
+
+def test_gsd_snapshots_render_like_h5md_ones(overridden_run, tmp_path):
+    from PIL import Image
+
+    # (no caption: T and R from float32 velocities differ in their last printed digit)
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", tmp_path / "h5",
+                     "--set", "render.caption=false") == 0
+    assert _rerender(overridden_run / "snapshots.gsd", "--stills", "--out", tmp_path / "gsd",
+                     "--set", "render.caption=false") == 0
+    h5 = sorted((tmp_path / "h5").glob("snapshot_*.png"))
+    gsd = sorted((tmp_path / "gsd").glob("snapshot_*.png"))
+    assert [p.name for p in h5] == [p.name for p in gsd] and len(h5) >= 3
+    for a, b in zip(h5, gsd):  # f32 positions in the GSD file: the same picture but for a few pixels
+        pa, pb = (np.asarray(Image.open(p), dtype=float) for p in (a, b))
+        assert pa.shape == pb.shape and np.mean(np.abs(pa - pb) > 8) < 0.01
+
+
+def test_rerender_refuses_to_overwrite_an_earlier_render(overridden_run, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--out", out) == 0
+    before = sorted(p.name for p in out.iterdir())
+    (out / "mine.txt").write_text("not a render's")
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--frames", "0:1", "--out", out) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == sorted(before + ["mine.txt"])
+    assert _rerender(overridden_run / "snapshots.h5md", "--stills", "--frames", "0:1", "--out", out,
+                     "--overwrite") == 0
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "snapshot_00000.png"]
+
+
+@pytest.mark.parametrize("width, height", [(320, 180), (640, 360), (1280, 720)])
+def test_the_caption_is_laid_out_for_the_frame_size(width, height):
+    """Numerically, at the tutorial's quick-look size and larger: caption lines that do not
+    overlap each other or the title, a tick-label row of the inset that leaves room for its
+    axis name, tick labels that fit left of the plot, panels that do not overlap."""
+    from granular.render import caption
+    from granular.render.colour import LABELS
+
+    settings = RenderSettings(width=width, height=height, colouring="rotational_energy")
+    layout = caption._layout(settings, width, height, "a title", with_info=True)
+    unit = layout.unit
+    assert layout.caption_top >= layout.pad + caption.line_height(caption.title_font(unit))
+    assert layout.caption_step >= caption.line_height(caption.body_font(unit))
+    assert layout.caption[3] >= layout.caption_top + 3 * layout.caption_step
+    left, right, top, bottom = caption._plot_margins(unit)
+    small = caption.small_font(unit)
+    assert bottom >= 3 + 2 * caption.line_height(small) + 1   # ticks, a row of labels, then 't'
+    assert left >= small.getlength("1e-10") + 4
+    px0, px1, py0, py1 = caption._plot_area(layout.inset, unit)
+    assert px1 - px0 >= 40 and py1 - py0 >= 20
+
+    def apart(a, b):
+        return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+    assert apart(layout.caption, layout.inset) and apart(layout.caption, layout.legend)
+    assert apart(layout.legend, layout.inset)
+    assert all(0 <= v <= s for box in (layout.caption, layout.inset, layout.legend)
+               for v, s in zip(box, (width, height, width, height)))
+    assert "\u27e8" not in LABELS["rotational_energy"]  # a glyph DejaVu Sans does not have

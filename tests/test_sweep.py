@@ -22,7 +22,7 @@ from granular.sweep.table import SUMMARY_NUMBERS, flatten
 from conftest import scene_text
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMING = ("wall_seconds", "collisions_per_second")   # the only fields two runs of a point may differ in
+TIMING = ("wall_seconds", "collisions_per_second")   # the only fields two runs of a point may differ in (and wall.*)
 GRID = {"collision.tangential_restitution": [-0.5, 0.5], "system.seed": [1, 2]}
 
 SWEEP = """scene = "tiny.toml"
@@ -59,7 +59,7 @@ def read_csv(path: Path) -> pd.DataFrame:
 def physics(row: dict) -> dict:
     """A row without its timings and its place on disk (empty cells as None)."""
     return {k: None if isinstance(v, float) and np.isnan(v) else v for k, v in row.items()
-            if k not in TIMING and k != "run"}
+            if k not in TIMING and not k.startswith("wall.") and k != "run"}
 
 
 def log_series(path: Path) -> dict:
@@ -391,3 +391,34 @@ def test_the_plot_of_a_real_sweep_is_its_runs_summaries(local_sweep, tmp_path, m
         if field == "ratio":
             (_, rx, ry), = refs
             assert np.allclose(ry, _expected(records, "beta", "line", "ratio_theory")[0][1], rtol=1e-12)
+
+
+def test_a_sweep_says_what_it_waits_for_and_counts_honestly_after_sigint(tmp_path):
+    """With Dask's default dashboard port taken: no 'Port 8787 is already in use' warning; the
+    sweep says it is starting workers and that they compile; after SIGINT, the points it says
+    are done are the ones whose summary is on disk (what --resume finds)."""
+    import socket
+
+    taken = socket.socket()
+    try:
+        taken.bind(("127.0.0.1", 8787))
+        taken.listen()
+    except OSError:
+        pass  # taken already
+    try:
+        path = write_sweep(tmp_path, n=300, until=40.0)
+        out = tmp_path / "out"
+        sweep = subprocess.Popen([sys.executable, "-m", "granular.cli", "sweep", str(path), "--out", str(out),
+                                  "--workers", "2"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        deadline = time.time() + 200
+        while time.time() < deadline and sweep.poll() is None and not list(out.glob("runs/*/summary.json")):
+            time.sleep(0.05)
+        sweep.send_signal(signal.SIGINT)
+        stdout, stderr = sweep.communicate(timeout=180)
+    finally:
+        taken.close()
+    done = len(list(out.glob("runs/*/summary.json")))  # (0 where the workers were still compiling)
+    assert "already in use" not in stderr and "Traceback" not in stderr, stderr
+    assert "starting Dask workers" in stdout and "compiles" in stdout, stdout
+    assert f": {done} of 4 points done" in stdout, (done, stdout)
