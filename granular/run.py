@@ -24,7 +24,7 @@ from pathlib import Path
 
 from . import theory
 from ._version import __version__
-from .device import NoDevice, init_taichi, running_arch  # noqa: F401  (NoDevice, init_taichi: re-exported for older callers)
+from .device import init_taichi, running_arch
 from .checkpoint import Checkpoint, CheckpointError, load_latest
 from .outputs import (FAULT_ERRNOS, SpaceReserve, clear_outputs, refuse_existing, write_fault,
                       write_text_safely)
