@@ -27,7 +27,6 @@ Order of one pass of :meth:`Simulation.run`:
 
 from __future__ import annotations
 
-import copy
 import datetime
 import math
 import time as wallclock
@@ -161,15 +160,8 @@ class Simulation:
                 readers.append(obs)
         now, s_now = self.engine.time, self.engine.collisions_per_particle
         times: set[float] = set()
-        for obs in readers:  # the readers' coming firings in time, from a copy of each trigger
-            trigger = copy.deepcopy(obs.trigger)
-            for _ in range(MAX_READINGS):
-                t_next = trigger.pending()[0]
-                if not t_next < t_stop:
-                    break
-                if t_next > now:
-                    times.add(t_next)
-                trigger.passed(t_next, s_now)
+        for obs in readers:  # the readers' coming firings in time (the triggers do not move)
+            times.update(t for t in obs.trigger.upcoming(t_stop, MAX_READINGS, s_now) if t > now)
         ordered = sorted(times)[:MAX_READINGS]
         if len(ordered) == MAX_READINGS:  # more may follow: stop at the last one
             t_stop = ordered.pop()

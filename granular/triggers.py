@@ -3,6 +3,7 @@ exactly at the next firing. A trigger fires in physical time or in collisions pe
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -24,6 +25,28 @@ class Trigger:
         """Move past the current point (called after the observer acted)."""
         raise NotImplementedError
 
+    def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        """The trigger's next firings in time, earlier than ``before``, at most ``count`` of them,
+        in order, as it would fire if passed at each in turn at ``collisions_per_particle``;
+        the trigger itself does not move. This default works on a copy; the triggers below
+        work them out directly.
+
+        Args:
+            before: physical time; firings at or after it are left out.
+            count: the most firings looked at.
+            collisions_per_particle: the point in collisions at which each is passed.
+        Returns:
+            The times, increasing.
+        """
+        trigger, times = copy.deepcopy(self), []
+        for _ in range(count):
+            t = trigger.pending()[0]
+            if not t < before:
+                break
+            times.append(t)
+            trigger.passed(t, collisions_per_particle)
+        return times
+
 
 @dataclass
 class LogSpacedTime(Trigger):
@@ -43,6 +66,23 @@ class LogSpacedTime(Trigger):
         while self._time(self._k) <= time * (1 + _EPS) + _EPS:
             self._k += 1
 
+    def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        key = (self._k, self.first, self.per_decade, before, count)
+        kept = self.__dict__.get("_upcoming")  # the run asks again at every stop until one passes
+        if kept is not None and kept[0] == key:
+            return list(kept[1])
+        times, k = [], self._k
+        while len(times) < count:
+            t = self._time(k)
+            if not t < before:
+                break
+            times.append(t)
+            k += 1
+            while self._time(k) <= t * (1 + _EPS) + _EPS:  # as passed() steps over
+                k += 1
+        self._upcoming = (key, times)
+        return list(times)
+
 
 @dataclass
 class EveryCollisions(Trigger):
@@ -57,6 +97,9 @@ class EveryCollisions(Trigger):
     def passed(self, time: float, collisions_per_particle: float) -> None:
         while self._k * self.every <= collisions_per_particle * (1 + _EPS) + _EPS:
             self._k += 1
+
+    def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        return []  # it never fires in time
 
 
 @dataclass
@@ -76,6 +119,15 @@ class AtTimes(Trigger):
         while self._k < len(self.times) and self.times[self._k] <= time * (1 + _EPS) + _EPS:
             self._k += 1
 
+    def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        times = []
+        for t in self.times[self._k:]:
+            if len(times) == count or not t < before:
+                break
+            if not times or t > times[-1] * (1 + _EPS) + _EPS:  # as passed() steps over
+                times.append(t)
+        return times
+
 
 @dataclass
 class AnyOf(Trigger):
@@ -94,6 +146,16 @@ class AnyOf(Trigger):
         for p in self.parts:
             if p.due(time, collisions_per_particle):
                 p.passed(time, collisions_per_particle)
+
+    def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        merged = sorted(t for p in self.parts for t in p.upcoming(before, count, collisions_per_particle))
+        times = []
+        for t in merged:  # a part due at the firing taken is passed with it (passed() above)
+            if len(times) == count:
+                break
+            if not times or t * (1 - _EPS) - _EPS > times[-1]:
+                times.append(t)
+        return times
 
 
 def trigger_state(trigger: Trigger) -> dict:

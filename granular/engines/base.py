@@ -157,6 +157,36 @@ def _spin_index(spin_order: ti.template(), i, ordered: ti.template()):
     return j
 
 
+@ti.func
+def chunk_sums(velocity: ti.template(), spin: ti.template(), spin_order: ti.template(), c, v_at: ti.template(),
+               w_at: ti.template(), ordered: ti.template()):
+    """The first 9 sums of :func:`_moment_sums` over chunk c, in sphere order."""
+    n = velocity.shape[0]
+    s = ti.Vector.zero(ti.f64, 9)
+    for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
+        v, w = _vector_at(velocity, i, v_at), _vector_at(spin, _spin_index(spin_order, i, ordered), w_at)
+        x = v.dot(v) + w.dot(w)
+        bad = 0.0
+        if ti.math.isnan(x) or ti.math.isinf(x):
+            bad = 1.0
+        s += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad, w[0], w[1], w[2]], dt=ti.f64)
+    return s
+
+
+@ti.func
+def chunk_central_sums(velocity: ti.template(), spin: ti.template(), spin_order: ti.template(), c, mean_v,
+                       mean_w, v_at: ti.template(), w_at: ti.template(), ordered: ti.template()):
+    """The 6 central sums of :func:`_moment_sums` over chunk c, about the means given."""
+    n = velocity.shape[0]
+    s = ti.Vector.zero(ti.f64, 6)
+    for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
+        V = _vector_at(velocity, i, v_at) - mean_v
+        W = _vector_at(spin, _spin_index(spin_order, i, ordered), w_at) - mean_w
+        V2, W2, VW = V.dot(V), W.dot(W), V.dot(W)
+        s += ti.Vector([V2, V2 * V2, W2, W2 * W2, V2 * W2, VW * VW], dt=ti.f64)
+    return s
+
+
 @ti.kernel
 def _moment_sums(velocity: ti.types.ndarray(ndim=1), spin: ti.types.ndarray(ndim=1),
                  spin_order: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -172,14 +202,7 @@ def _moment_sums(velocity: ti.types.ndarray(ndim=1), spin: ti.types.ndarray(ndim
     n = velocity.shape[0]
     chunks = partial.shape[0]
     for c in range(chunks):
-        s = ti.Vector.zero(ti.f64, 9)
-        for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
-            v, w = _vector_at(velocity, i, v_at), _vector_at(spin, _spin_index(spin_order, i, ordered), w_at)
-            x = v.dot(v) + w.dot(w)
-            bad = 0.0
-            if ti.math.isnan(x) or ti.math.isinf(x):
-                bad = 1.0
-            s += ti.Vector([v.dot(v), w.dot(w), v[0], v[1], v[2], bad, w[0], w[1], w[2]], dt=ti.f64)
+        s = chunk_sums(velocity, spin, spin_order, c, v_at, w_at, ordered)
         for k in ti.static(range(9)):
             partial[c, k] = s[k]
     out = ti.Vector.zero(ti.f64, 16)
@@ -191,12 +214,7 @@ def _moment_sums(velocity: ti.types.ndarray(ndim=1), spin: ti.types.ndarray(ndim
         mean_v = ti.Vector([out[2], out[3], out[4]]) / n
         mean_w = ti.Vector([out[6], out[7], out[8]]) / n
         for c in range(chunks):
-            s = ti.Vector.zero(ti.f64, 6)
-            for i in range(c * MOMENT_CHUNK, ti.min(n, (c + 1) * MOMENT_CHUNK)):
-                V = _vector_at(velocity, i, v_at) - mean_v
-                W = _vector_at(spin, _spin_index(spin_order, i, ordered), w_at) - mean_w
-                V2, W2, VW = V.dot(V), W.dot(W), V.dot(W)
-                s += ti.Vector([V2, V2 * V2, W2, W2 * W2, V2 * W2, VW * VW], dt=ti.f64)
+            s = chunk_central_sums(velocity, spin, spin_order, c, mean_v, mean_w, v_at, w_at, ordered)
             for k in ti.static(range(6)):
                 partial[c, k] = s[k]
         ti.loop_config(serialize=True)
@@ -370,7 +388,7 @@ class Engine(abc.ABC):
         collisions and rescales (the key), or when a checkpoint is restored (which drops what is
         kept); the kinetic sums are the first six moment sums, so both come from one pass. Not
         for use while the engine is being made (its own arrays are not filled yet)."""
-        key = (self.collisions, self.state.velocity_scale, self._epoch)
+        key = self._sums_key()
         kept = self.__dict__.get("_sums_kept")
         if kept is None or kept[0] != key:
             kept = self._sums_kept = (key, {})
@@ -380,6 +398,15 @@ class Engine(abc.ABC):
         if central not in sums:
             sums[central] = self.moment_sums(central=True) if central else self.kinetic_sums()
         return sums[central]
+
+    def _sums_key(self) -> tuple:
+        """What the sums of :meth:`sums_now` depend on: they are kept while it is the same."""
+        return (self.collisions, self.state.velocity_scale, self._epoch)
+
+    def keep_sums(self, sums: np.ndarray, central: bool) -> None:
+        """Take ``sums`` (the 16 of :meth:`moment_sums`, central ones included if ``central``,
+        as an engine took them of the spheres as they are now) for :meth:`sums_now`."""
+        self._sums_kept = (self._sums_key(), {True: sums} if central else {False: sums[:M_SPIN]})
 
     def observables_of(self, s: np.ndarray, time: float, collisions: int, energy_lost: float) -> dict:
         """The observables but the cumulants from kinetic sums ``s`` (as :meth:`kinetic_sums`,

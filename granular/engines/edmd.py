@@ -32,7 +32,9 @@ from ..collision import resolve, tc_elastic
 from ..motion import contact_time, turn_quaternion
 from ..state import vec3, vec4
 from . import tournament
-from .base import CollapseError, Engine
+from .base import M_CENTRAL, MOMENT_CHUNK, CollapseError, Engine, chunk_central_sums, chunk_sums
+from .launch import bound
+from .readback import HostView
 from .cells import wrap
 from .. import theory
 
@@ -53,6 +55,10 @@ E_COLLISION, E_CROSSING, E_CELL, E_PARTNER, E_SPIN, E_WINDOW = 0, 1, 2, 3, 4, 7
 # Indices into the small arrays ``box`` (f64) and ``counters`` (i64).
 B_L, B_CELL, B_NOW, B_E, B_BETA, B_MU, B_K, B_TC, B_EPOCH, B_SCALE, B_WINDOW = range(11)
 C_COLLISIONS, C_CROSSINGS, C_STALE, C_STATUS, C_STATUS_INFO, C_EVENTS = range(6)
+# Slots of ``out``, what a call of run_events leaves for the host: collisions, the clock, the
+# next event, the status, the loss, whether the sums were taken, and the 16 moment sums.
+O_COLLISIONS, O_NOW, O_NEXT, O_STATUS, O_STATUS_INFO, O_LOST, O_SUMS_TAKEN = range(7)
+O_SUMS, O_SIZE = 8, 24
 STATUS_OK, STATUS_COLLAPSE = 0, 1
 
 
@@ -358,17 +364,20 @@ def predict_all(kin: vec8a, ev: vec8a, head: i32a, tree_time: f64a, tree_id: i32
 @ti.kernel
 def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, tree_id: i32a,
                last_collision: f64a, window_count: i32a,
-               box: f64a, counters: i64a, energy_lost: f64a,
+               box: f64a, counters: i64a, energy_lost: f64a, out: f64a,
                leaves: ti.i32, t_stop: ti.f64, collision_stop: ti.i64, max_events: ti.i32,
                collapse_limit: ti.i32,
                rough: ti.template(), friction: ti.template(), tc: ti.template(),
-               orientation: ti.template()) -> vec8:
+               orientation: ti.template(), central: ti.template()):
     """Process events in time order, serially, until the next one lies after ``t_stop``,
     ``collision_stop`` collisions are done, ``max_events`` are processed, or a collapse.
 
     ``energy_lost[0]`` accumulates the physical loss (internal loss / velocity_scale^2).
-    Returns (collisions, now, next event time, status, status info, energy lost, 0, 0):
-    reading small arrays back costs about a millisecond each, a return value does not.
+    Leaves in ``out`` (slots O_*) the collisions, the clock, the next event time, the loss and,
+    unless it stopped for ``max_events``, the moment sums of the spheres as they are (those
+    of base.moment_sums, the central ones with ``central``, in the same chunks and order):
+    the host reads ``out`` without a launch (readback.HostView), and an observation at the
+    stop or the rescale check needs no second kernel.
 
     The counters, the clock and the loss live in locals during the loop (one serial task,
     hence the outer loop of one pass) and go back to their arrays at the end: a store to any
@@ -487,9 +496,40 @@ def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, 
         counters[C_STATUS], counters[C_STATUS_INFO] = status, status_info
         box[B_NOW] = now
         energy_lost[0] = lost
-    return ti.Vector([ti.cast(counters[C_COLLISIONS], ti.f64), box[B_NOW], tree_time[1],
-                      ti.cast(counters[C_STATUS], ti.f64), ti.cast(counters[C_STATUS_INFO], ti.f64),
-                      energy_lost[0], 0.0, 0.0], dt=ti.f64)
+        t_next = tree_time[1]
+        stopped = (t_next > t_stop or t_next == INF or collisions >= collision_stop
+                   or status != STATUS_OK)  # a stop, not the end of max_events
+        out[O_COLLISIONS] = ti.cast(collisions, ti.f64)
+        out[O_NOW] = now
+        out[O_NEXT] = t_next
+        out[O_STATUS] = ti.cast(status, ti.f64)
+        out[O_STATUS_INFO] = ti.cast(status_info, ti.f64)
+        out[O_LOST] = lost
+        out[O_SUMS_TAKEN] = ti.cast(stopped, ti.f64)
+        if stopped:
+            record_sums(kin, ev, out, central)
+
+
+@ti.func
+def record_sums(kin: vec8a, ev: vec8a, out: f64a, central: ti.template()):
+    """The moment sums of base.moment_sums from the records (velocity in kin, spin in ev) into
+    out[O_SUMS:], chunk by chunk in the same order (serially: one task)."""
+    n = kin.shape[0]
+    chunks = (n + MOMENT_CHUNK - 1) // MOMENT_CHUNK
+    total = ti.Vector.zero(ti.f64, 16)
+    for c in range(chunks):
+        s = chunk_sums(kin, ev, kin, c, 3, E_SPIN, False)
+        for k in ti.static(range(9)):
+            total[k] += s[k]
+    if ti.static(central):
+        mean_v = ti.Vector([total[2], total[3], total[4]]) / n
+        mean_w = ti.Vector([total[6], total[7], total[8]]) / n
+        for c in range(chunks):
+            s = chunk_central_sums(kin, ev, kin, c, mean_v, mean_w, 3, E_SPIN, False)
+            for k in ti.static(range(6)):
+                total[M_CENTRAL + k] += s[k]
+    for k in ti.static(range(16)):
+        out[O_SUMS + k] = total[k]
 
 
 @ti.kernel
@@ -518,6 +558,7 @@ class EventDrivenEngine(Engine):
     """
 
     name = "edmd"
+    checkpoint_skip = Engine.checkpoint_skip + ("out",)  # written by every call of run_events
 
     def __init__(self, *args, events_per_call: int = 4_000_000, collapse_limit: int = 10_000,
                  collapse_window: float = 1e-3, min_cell: float | None = None, **kwargs):
@@ -553,10 +594,19 @@ class EventDrivenEngine(Engine):
         self.energy_lost_array = arr(ti.f64, 1, 0.0)
         self.quat = st.orientation if st.orientation is not None else ti.Vector.ndarray(4, ti.f64, shape=1)
         self.box = ti.ndarray(ti.f64, shape=11)
+        self.out = arr(ti.f64, O_SIZE, 0.0)
+        self._box_view, self._out_view = HostView(self.box), HostView(self.out)
+        self._counter_view = HostView(self.counter_array)
         self._energy_lost = 0.0
         self._write_box()
         load(st.position, st.velocity, st.spin, self.kin, self.ev, self.head, self.box)
         self._predict_all()
+        r = self.rule
+        self._events = bound(run_events, [  # its arrays bound once (module launch)
+            self.kin, self.ev, self.quat, self.head, self.tree_time, self.tree_id, self.last_collision,
+            self.window_count, self.box, self.counter_array, self.energy_lost_array, self.out, self.leaves,
+            0.0, 0, 0, self.collapse_limit, r.rough, r.friction, r.tc, st.orientation is not None,
+            self.observe_cumulants])
         self._run(t_stop=0.0, collision_stop=0, max_events=0)  # compile now, outside timings
         self._export()
         self._synced = True  # the state holds every sphere at the engine's time
@@ -567,17 +617,15 @@ class EventDrivenEngine(Engine):
         values = [st.box_length, self.cell_size, self._now, self.normal_restitution,
                   self.tangential_restitution, self.friction, st.inertia_factor, self.tc,
                   self._epoch, st.velocity_scale, self._window]
-        self.box.from_numpy(np.array(values, dtype=np.float64))
+        self._box_view.write(np.array(values, dtype=np.float64))
 
     def _predict_all(self) -> None:
         predict_all(self.kin, self.ev, self.head, self.tree_time, self.tree_id, self.box, self.leaves)
 
     def _run(self, t_stop: float, collision_stop: int, max_events: int) -> np.ndarray:
-        st, r = self.state, self.rule
-        return run_events(self.kin, self.ev, self.quat, self.head, self.tree_time, self.tree_id,
-                          self.last_collision, self.window_count, self.box, self.counter_array,
-                          self.energy_lost_array, self.leaves, t_stop, collision_stop, max_events,
-                          self.collapse_limit, r.rough, r.friction, r.tc, st.orientation is not None)
+        """One call of run_events; returns ``out`` (slots O_*)."""
+        self._events(t_stop=t_stop, collision_stop=collision_stop, max_events=max_events)
+        return self._out_view.read()
 
     def _export(self) -> None:
         st = self.state
@@ -613,18 +661,21 @@ class EventDrivenEngine(Engine):
         t_stop = (until_time - self._epoch) / st.velocity_scale
         while True:
             out = self._run(t_stop=t_stop, collision_stop=collision_stop, max_events=self.events_per_call)
-            self.collisions, self._now, next_event = int(out[0]), float(out[1]), float(out[2])
-            self._energy_lost = float(out[5])
-            self._check_status(int(out[3]), int(out[4]))
+            self.collisions, self._now = int(out[O_COLLISIONS]), float(out[O_NOW])
+            next_event = float(out[O_NEXT])
+            self._energy_lost = float(out[O_LOST])
+            self._check_status(int(out[O_STATUS]), int(out[O_STATUS_INFO]))
             if self.collisions >= collision_stop:
                 break
             if next_event > t_stop:
                 if math.isfinite(t_stop):
                     self._now = max(self._now, t_stop)  # never back in time
                 break
-        if self._now != float(out[1]):  # the box holds the kernel's own time otherwise
+        if self._now != float(out[O_NOW]):  # the box holds the kernel's own time otherwise
             self._write_box()
         self._synced = False
+        if out[O_SUMS_TAKEN]:  # the sums of the spheres as they are now, for the log and the rescale
+            self.keep_sums(out[O_SUMS:O_SUMS + 16], self.observe_cumulants)
         if self.needs_rescale():
             self._rescale()
 
@@ -639,7 +690,7 @@ class EventDrivenEngine(Engine):
         self._predict_all()
 
     def counters(self) -> dict:
-        c = self.counter_array.to_numpy()
+        c = self._counter_view.read()
         return {"events": int(c[C_EVENTS]), "collisions": int(c[C_COLLISIONS]),
                 "cell_crossings": int(c[C_CROSSINGS]), "stale_events": int(c[C_STALE]),
                 "velocity_scale": self.state.velocity_scale}

@@ -15,8 +15,10 @@ one ``time`` dataset shared by every series, as hard links)::
 Every value is f64. A series first seen late (an engine counter) is NaN before it; one missing
 at a point is NaN there. Points are written and the file flushed at once (``write_interval =
 0``) or, to spare a run the dozen small writes of each point, together, at the first point
-taken ``write_interval`` seconds of wall time or more after the last write; a checkpoint and
-``close`` (also after an error) write what is left. A killed run keeps every point written
+taken ``write_interval`` seconds of wall time or more after the last write, and at least
+``WRITE_SHARE`` times the wall time that write took (so writing costs a run at most about
+1 / WRITE_SHARE of its time, where a write of a dozen series takes milliseconds); a
+checkpoint and ``close`` (also after an error) write what is left. A killed run keeps every point written
 before the kill (see :mod:`.h5md`); a resumed one goes on from its checkpoint anyway.
 """
 
@@ -36,6 +38,8 @@ from .h5md import (RESERVED_PARAMETERS, Clock, H5MDFile, TimeSeries, attr_value,
                    open_for_reading, truncate_series)
 
 SKIPPED = ("time", "collisions")
+# a write waits at least this many times the wall time the last one took (module docstring)
+WRITE_SHARE = 50.0
 
 
 def _open(path: Path | H5MDFile, scene, extra_parameters: dict | None) -> H5MDFile:
@@ -98,6 +102,7 @@ class EnergyLog(Observer):
         self._rollback: int | None = None  # rows to cut back to at close, after a failed write
         self._pending: list[tuple[int, float, dict[str, np.ndarray]]] = []
         self._written_at = wallclock.monotonic()
+        self._write_seconds = 0.0  # wall time of the last write
 
     def _series(self, name: str, shape: tuple[int, ...]) -> TimeSeries:
         ts = self.series.get(name)
@@ -115,13 +120,14 @@ class EnergyLog(Observer):
             raise ValueError(f"energy log {self.path} is closed")
         self._pending.append(log_row(sim))
         self.points += 1
-        if wallclock.monotonic() - self._written_at >= self.write_interval:
+        waited = wallclock.monotonic() - self._written_at
+        if waited >= self.write_interval and waited >= WRITE_SHARE * self._write_seconds:
             self.write()
 
     def write(self) -> None:
         """Write the points taken since the last write, one block per series, and flush."""
         rows, self._pending = self._pending, []
-        self._written_at = wallclock.monotonic()
+        start = self._written_at = wallclock.monotonic()
         if not rows:
             return
         before = len(self.clock) if self.clock is not None else 0
@@ -137,6 +143,7 @@ class EnergyLog(Observer):
                         block[k] = values[name]
                 ts.extend_values(block)
             self.h5.flush()
+            self._write_seconds = wallclock.monotonic() - start
         except BaseException:
             self._rollback = before  # rows half written (a full disk): close() cuts them
             raise
