@@ -161,8 +161,8 @@ class Simulation:
         now, s_now = self.engine.time, self.engine.collisions_per_particle
         times: set[float] = set()
         for obs in readers:  # the readers' coming firings in time (the triggers do not move)
-            times.update(t for t in obs.trigger.upcoming(t_stop, MAX_READINGS, s_now) if t > now)
-        ordered = sorted(times)[:MAX_READINGS]
+            times.update(obs.trigger.upcoming(t_stop, MAX_READINGS, s_now))
+        ordered = sorted(t for t in times if t > now)[:MAX_READINGS]
         if len(ordered) == MAX_READINGS:  # more may follow: stop at the last one
             t_stop = ordered.pop()
         return t_stop, s_stop, ordered

@@ -148,6 +148,10 @@ class AnyOf(Trigger):
                 p.passed(time, collisions_per_particle)
 
     def upcoming(self, before: float, count: int, collisions_per_particle: float) -> list[float]:
+        key = (tuple(p.pending()[0] for p in self.parts), before, count)
+        kept = self.__dict__.get("_upcoming")  # parts whose next time is unchanged give the same
+        if kept is not None and kept[0] == key and all(isinstance(p, _IN_TIME) for p in self.parts):
+            return list(kept[1])
         merged = sorted(t for p in self.parts for t in p.upcoming(before, count, collisions_per_particle))
         times = []
         for t in merged:  # a part due at the firing taken is passed with it (passed() above)
@@ -155,7 +159,12 @@ class AnyOf(Trigger):
                 break
             if not times or t * (1 - _EPS) - _EPS > times[-1]:
                 times.append(t)
-        return times
+        self._upcoming = (key, times)
+        return list(times)
+
+
+# triggers whose coming firings in time follow from their next one alone (AnyOf.upcoming)
+_IN_TIME = (LogSpacedTime, EveryCollisions, AtTimes)
 
 
 def trigger_state(trigger: Trigger) -> dict:
