@@ -38,14 +38,20 @@ def test_upcoming_equals_a_copy_passed_in_turn(before, count):
         assert trigger.pending() == pending  # the trigger did not move
 
 
-@pytest.mark.parametrize("cumulants", [True, False])
-def test_edmd_sums_from_its_kernel_equal_a_pass_over_the_records(cumulants):
-    """The sums run_events leaves at a stop are those of base.moment_sums over the records, to the
-    last bit or at most one unit in the last place (the same chunks, the same order)."""
+@pytest.mark.parametrize("cumulants, in_kernel", [(True, True), (False, True), (True, False)])
+def test_edmd_sums_from_its_kernel_equal_a_pass_over_the_records(cumulants, in_kernel, monkeypatch):
+    """The sums run_events leaves at a stop (or, above SUMS_IN_KERNEL_MAX spheres, the thread
+    pool's pass made at the stop) are those of base.moment_sums over the records, to the last
+    bit or at most one unit in the last place (the same chunks, the same order)."""
+    from granular.engines import edmd
+
+    if not in_kernel:
+        monkeypatch.setattr(edmd, "SUMS_IN_KERNEL_MAX", 0)
     scene = make_scene(n=500, phi=0.2, e=0.9, beta=0.2, overrides=[f"log.cumulants={str(cumulants).lower()}"])
     eng = make_engine("edmd", make_initial_state(scene), scene)
     for stop in (dict(until_collisions=700), dict(until_time=eng.time + 0.05)):
         eng.advance(**stop, sync=False)
+        assert eng._out_view.read()[edmd.O_SUMS_TAKEN] == float(in_kernel)
         key, kept = eng._sums_kept
         assert key == eng._sums_key() and list(kept) == [cumulants]
         fresh = eng.moment_sums(central=True) if cumulants else eng.kinetic_sums()

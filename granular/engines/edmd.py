@@ -59,6 +59,9 @@ C_COLLISIONS, C_CROSSINGS, C_STALE, C_STATUS, C_STATUS_INFO, C_EVENTS = range(6)
 # next event, the status, the loss, whether the sums were taken, and the 16 moment sums.
 O_COLLISIONS, O_NOW, O_NEXT, O_STATUS, O_STATUS_INFO, O_LOST, O_SUMS_TAKEN = range(7)
 O_SUMS, O_SIZE = 8, 24
+# up to this many spheres run_events takes the sums of a stop itself (serially, a millisecond
+# at this size); above, the thread pool's moment_sums takes them in parallel (docs/performance.md)
+SUMS_IN_KERNEL_MAX = 20_000
 STATUS_OK, STATUS_COLLAPSE = 0, 1
 
 
@@ -366,7 +369,7 @@ def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, 
                last_collision: f64a, window_count: i32a,
                box: f64a, counters: i64a, energy_lost: f64a, out: f64a,
                leaves: ti.i32, t_stop: ti.f64, collision_stop: ti.i64, max_events: ti.i32,
-               collapse_limit: ti.i32,
+               collapse_limit: ti.i32, take_sums: ti.i32,
                rough: ti.template(), friction: ti.template(), tc: ti.template(),
                orientation: ti.template(), central: ti.template()):
     """Process events in time order, serially, until the next one lies after ``t_stop``,
@@ -374,7 +377,7 @@ def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, 
 
     ``energy_lost[0]`` accumulates the physical loss (internal loss / velocity_scale^2).
     Leaves in ``out`` (slots O_*) the collisions, the clock, the next event time, the loss and,
-    unless it stopped for ``max_events``, the moment sums of the spheres as they are (those
+    with ``take_sums`` and unless it stopped for ``max_events``, the moment sums of the spheres as they are (those
     of base.moment_sums, the central ones with ``central``, in the same chunks and order):
     the host reads ``out`` without a launch (readback.HostView), and an observation at the
     stop or the rescale check needs no second kernel.
@@ -497,8 +500,8 @@ def run_events(kin: vec8a, ev: vec8a, quat: vec4a, head: i32a, tree_time: f64a, 
         box[B_NOW] = now
         energy_lost[0] = lost
         t_next = tree_time[1]
-        stopped = (t_next > t_stop or t_next == INF or collisions >= collision_stop
-                   or status != STATUS_OK)  # a stop, not the end of max_events
+        stopped = (take_sums != 0 and (t_next > t_stop or t_next == INF or collisions >= collision_stop
+                                       or status != STATUS_OK))  # a stop, not the end of max_events
         out[O_COLLISIONS] = ti.cast(collisions, ti.f64)
         out[O_NOW] = now
         out[O_NEXT] = t_next
@@ -605,7 +608,7 @@ class EventDrivenEngine(Engine):
         self._events = bound(run_events, [  # its arrays bound once (module launch)
             self.kin, self.ev, self.quat, self.head, self.tree_time, self.tree_id, self.last_collision,
             self.window_count, self.box, self.counter_array, self.energy_lost_array, self.out, self.leaves,
-            0.0, 0, 0, self.collapse_limit, r.rough, r.friction, r.tc, st.orientation is not None,
+            0.0, 0, 0, self.collapse_limit, int(n <= SUMS_IN_KERNEL_MAX), r.rough, r.friction, r.tc, st.orientation is not None,
             self.observe_cumulants])
         self._run(t_stop=0.0, collision_stop=0, max_events=0)  # compile now, outside timings
         self._export()
@@ -676,6 +679,8 @@ class EventDrivenEngine(Engine):
         self._synced = False
         if out[O_SUMS_TAKEN]:  # the sums of the spheres as they are now, for the log and the rescale
             self.keep_sums(out[O_SUMS:O_SUMS + 16], self.observe_cumulants)
+        else:  # one parallel pass (two with the cumulants) serves the rescale check and the log
+            self.sums_now(self.observe_cumulants)
         if self.needs_rescale():
             self._rescale()
 
