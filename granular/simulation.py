@@ -28,7 +28,6 @@ Order of one pass of :meth:`Simulation.run`:
 from __future__ import annotations
 
 import contextlib
-import copy
 import datetime
 import math
 import time as wallclock
@@ -177,16 +176,9 @@ class Simulation:
                 readers.append(obs)
         now, s_now = self.engine.time, self.engine.collisions_per_particle
         times: set[float] = set()
-        for obs in readers:  # the readers' coming firings in time, from a copy of each trigger
-            trigger = copy.deepcopy(obs.trigger)
-            for _ in range(MAX_READINGS):
-                t_next = trigger.pending()[0]
-                if not t_next < t_stop:
-                    break
-                if t_next > now:
-                    times.add(t_next)
-                trigger.passed(t_next, s_now)
-        ordered = sorted(times)[:MAX_READINGS]
+        for obs in readers:  # the readers' coming firings in time (the triggers do not move)
+            times.update(obs.trigger.upcoming(t_stop, MAX_READINGS, s_now))
+        ordered = sorted(t for t in times if t > now)[:MAX_READINGS]
         if len(ordered) == MAX_READINGS:  # more may follow: stop at the last one
             t_stop = ordered.pop()
         return t_stop, s_stop, ordered
