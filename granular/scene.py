@@ -140,6 +140,14 @@ class Checkpoint:
         None, lo=0.0, lo_open=True, doc="also every so many collisions per particle")
 
 
+@dataclass(frozen=True)
+class Shear:
+    """Uniform shear flow, the homogeneous form (dsmc only for now, docs/shear.md)."""
+
+    rate: float = param(lo=-1e6, hi=1e6, doc="a = du_x/dy: the peculiar velocities obey dV_x/dt = -a V_y "
+                                              "between collisions")
+
+
 SECTIONS: dict[str, type] = {
     "system": System,
     "collision": Collision,
@@ -153,6 +161,7 @@ SECTIONS: dict[str, type] = {
 OPTIONAL_SECTIONS: dict[str, type] = {
     "snapshots": Snapshots,
     "render": RenderSettings,
+    "shear": Shear,
 }
 TOP_LEVEL_KEYS = ("description",)
 
@@ -174,6 +183,7 @@ class Scene:
     source: str
     overrides: tuple[str, ...] = ()
     render: RenderSettings | None = None
+    shear: Shear | None = None
 
     def resolved(self) -> dict:
         """Every value, defaults included, as plain data."""
@@ -212,6 +222,9 @@ def _cross_checks(scene: Scene) -> None:
     """Checks that involve more than one field."""
     s = scene.system
     L = s.box_length
+    if scene.shear is not None and scene.engine.kind != "dsmc":
+        raise SceneError(f"[shear] is only in engine.kind = 'dsmc' for now (engine.kind = "
+                         f"'{scene.engine.kind}' has no Lees-Edwards boundaries yet)")
     if scene.engine.kind == "dsmc":
         _dsmc_checks(scene)
     elif L < 4.0:

@@ -26,5 +26,6 @@ def make_engine(kind: str, state: State, scene, **options) -> Engine:
     if kind == "dsmc":
         from .dsmc import DSMCEngine
         return DSMCEngine(**common, seed=scene.system.seed,
-                          packing_fraction=scene.system.packing_fraction, **options)
+                          packing_fraction=scene.system.packing_fraction,
+                          shear_rate=None if getattr(scene, "shear", None) is None else scene.shear.rate, **options)
     raise ValueError(f"unknown engine kind {kind!r}")

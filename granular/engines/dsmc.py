@@ -60,8 +60,11 @@ DEVICE_SPREAD = 64  # on a device, threads a cell (one workgroup: its loops shar
 CPU_SPREAD = 512    # on the CPU, loop iterations a cell: one task of Taichi's thread pool (cell_block_dim)
 DEVICE_CELL_LIMIT = 40000  # on llvmpipe, the largest cell whose majorant and work fit 65535 loop turns
 
-# slots of ``par`` (f64, set by the host)
-P_RATE, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE = range(8)
+# slots of ``par`` (f64, set by the host); the last three for uniform shear flow (docs/shear.md):
+# the internal shear rate a * velocity_scale, the internal time of the velocities' frame, the
+# factor F >= |S(s)| of the speed bounds over a window
+P_RATE, P_E, P_BETA, P_MU, P_K, P_TC, P_EPOCH, P_SCALE, P_SHEAR, P_FRAME, P_BOUND = range(11)
+PAR_SLOTS = 11
 # columns of ``cell`` (f64, a row per cell; counts are exact in f64 up to 2^53): the internal
 # time of the cell's next test, its majorant, the tests and collisions it played in the window,
 # the physical energy it lost in the window, the time of its last test; its last row holds the collisions and tests of the
@@ -76,6 +79,20 @@ cella = ti.types.ndarray(dtype=ti.f64, ndim=2)
 def speed_bound(v):
     """|v| rounded up into f32 (an upper bound, with room for the round-off of |g|)."""
     return ti.cast(v.norm() * SPEED_MARGIN, ti.f32) * ti.f32(1.0 + 2.0 ** -22)
+
+
+@ti.func
+def sheared_bound(v, factor):
+    """factor |v| rounded up into f32: under shear, a bound of |S(s) v| over a window (factor >=
+    the norm of the shear map S(s), docs/shear.md)."""
+    return ti.cast(v.norm() * factor * SPEED_MARGIN, ti.f32) * ti.f32(1.0 + 2.0 ** -22)
+
+
+@ti.func
+def shear_map(v, c):
+    """S(c) v = (v_x - c v_y, v_y, v_z): the free flight of a peculiar velocity for a time s
+    under the shear rate a, c = a s (exact: dV_x/dt = -a V_y, V_y constant)."""
+    return ti.Vector([v[0] - c * v[1], v[1], v[2]])
 
 
 @ti.func
@@ -170,6 +187,33 @@ def candidate(h, i, j, x, bound, t, coef, vel: vec3a, spin: vec3a, speed: f32a, 
 
 
 @ti.func
+def sheared_candidate(h, i, j, x, bound, t, coef, vel: vec3a, spin: vec3a, speed: f32a, last: f64a,
+                      rough: ti.template(), friction: ti.template(), tc: ti.template()):
+    """:func:`candidate` under shear (docs/shear.md): the stored velocities are those of the
+    frame's time; the pair's are flown to t (S(c), c = a (t - frame)), collide there, and the
+    new ones flown back (S(-c)) with their speed bounds for the window; a pair that did not
+    collide gets its stored velocities back exactly. At c = 0 it is :func:`candidate`."""
+    c = coef[P_SHEAR] * (t - coef[P_FRAME])
+    ui, uj = vel[i], vel[j]
+    if c != 0.0:
+        vel[i] = shear_map(ui, c)
+        vel[j] = shear_map(uj, c)
+    hit, lost, top, missed = candidate(h, i, j, x, bound, t, coef, vel, spin, speed, last, rough, friction, tc)
+    if hit:
+        if c != 0.0:
+            vel[i] = shear_map(vel[i], -c)
+            vel[j] = shear_map(vel[j], -c)
+        si, sj = sheared_bound(vel[i], coef[P_BOUND]), sheared_bound(vel[j], coef[P_BOUND])
+        speed[i] = si
+        speed[j] = sj
+        top = ti.max(si, sj)
+    elif c != 0.0:
+        vel[i] = ui
+        vel[j] = uj
+    return hit, lost, top, missed
+
+
+@ti.func
 def cell_majorant(first, end, speed: f32a):
     """2 max s_i over a cell (a majorant of every relative speed in it)."""
     top = ti.f32(0.0)
@@ -183,13 +227,13 @@ def cell_majorant(first, end, speed: f32a):
 
 @ti.func
 def coefficients(par: f64a):
-    return ti.Vector([par[q] for q in ti.static(range(8))], dt=ti.f64)
+    return ti.Vector([par[q] for q in ti.static(range(PAR_SLOTS))], dt=ti.f64)
 
 
 @ti.func
 def play_cell(c, n, cells, stream, t_stop, budget, max_tests, max_work, coef, vel: vec3a, spin: vec3a,
               speed: f32a, last: f64a, cell: cella, rough: ti.template(), friction: ti.template(),
-              tc: ti.template()):
+              tc: ti.template(), shear: ti.template()):
     """Cell c's tests up to internal time t_stop, or until ``budget`` collisions, ``max_tests``
     tests or about ``max_work`` loop turns (a test 1, a candidate 3, a new majorant G); returns
     (the collisions played, the loop turns)."""
@@ -226,7 +270,12 @@ def play_cell(c, n, cells, stream, t_stop, budget, max_tests, max_work, coef, ve
             t = latest + interval
         if not found:
             break
-        hit, de, top, missed = candidate(h, i, j, x, bound, t, coef, vel, spin, speed, last, rough, friction, tc)
+        hit, de, top, missed = 0, 0.0, ti.f32(0.0), 0
+        if ti.static(shear):
+            hit, de, top, missed = sheared_candidate(h, i, j, x, bound, t, coef, vel, spin, speed, last, rough,
+                                                     friction, tc)
+        else:
+            hit, de, top, missed = candidate(h, i, j, x, bound, t, coef, vel, spin, speed, last, rough, friction, tc)
         work += 3
         misses += missed
         latest = t
@@ -288,7 +337,7 @@ def launch_spread() -> int:
 def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: ti.i32, high_bits: ti.i32,
          shuffle: ti.template(), t0: ti.f64, vel: vec3a, spin: vec3a, last: f64a, vel_to: vec3a,
          spin_to: vec3a, last_to: f64a, speed: f32a, par: f64a, cell: cella, tc: ti.template(),
-         spread: ti.template()):
+         spread: ti.template(), shear: ti.template()):
     """Start a window at internal time t0: the last window's collisions and tests go into
     ``total``; sphere x of the new order is sphere permute(x) of the old (``shuffle``; written
     into the *_to arrays); every speed bound afresh, every cell's majorant and first test time
@@ -310,7 +359,10 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
         v = vel[i]
         if ti.static(shuffle):
             v = vel_to[i]
-        speed[i] = speed_bound(v)
+        if ti.static(shear):
+            speed[i] = sheared_bound(v, par[P_BOUND])
+        else:
+            speed[i] = speed_bound(v)
     ti.loop_config(block_dim=spread)  # a cell a task (see cell_block_dim)
     for q in range(cells * spread):
         if q % spread == 0:
@@ -329,7 +381,8 @@ def deal(seed: ti.u64, window: ti.i64, cells: ti.i32, rounds: ti.i32, low_bits: 
 @ti.kernel
 def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision_stop: ti.i64,
                max_work: ti.i64, vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
-               rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template()) -> vec8:
+               rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template(),
+               shear: ti.template()) -> vec8:
     """Every cell, in parallel (cell c by iteration c ``spread`` of the cell loop), plays its tests up to internal
     time t_stop, or about ``max_work`` loop turns. With one cell the play also stops right
     after the collision that makes ``collision_stop`` (with more, the host stops in collisions
@@ -344,7 +397,7 @@ def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, coll
             if cells == 1:
                 budget = collision_stop - ti.cast(cell[cells, 0] + cell[c, X_HITS], ti.i64)
             play_cell(c, n, cells, cell_stream(seed, window, c), t_stop, budget, ti.i64(NO_LIMIT), max_work, coef,
-                      vel, spin, speed, last, cell, rough, friction, tc)
+                      vel, spin, speed, last, cell, rough, friction, tc, shear)
             loops_cut(cells, cell)
     return summary(cells, cell, t_stop)
 
@@ -352,7 +405,8 @@ def play_cells(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, coll
 @ti.kernel
 def merge(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision_stop: ti.i64,
           max_work: ti.i64, vel: vec3a, spin: vec3a, speed: f32a, last: f64a, par: f64a, cell: cella,
-          rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template()) -> vec8:
+          rough: ti.template(), friction: ti.template(), tc: ti.template(), spread: ti.template(),
+          shear: ti.template()) -> vec8:
     """The tests of all cells one at a time in the order of their times (the lower cell first
     at equal times), up to t_stop or until ``collision_stop`` collisions in all, or about
     ``max_work`` loop turns."""
@@ -373,7 +427,7 @@ def merge(seed: ti.u64, window: ti.i64, cells: ti.i32, t_stop: ti.f64, collision
             if best < 0:
                 break
             played, turns = play_cell(best, n, cells, cell_stream(seed, window, best), t_stop, 1, 1, ti.i64(NO_LIMIT),
-                                      coefficients(par), vel, spin, speed, last, cell, rough, friction, tc)
+                                      coefficients(par), vel, spin, speed, last, cell, rough, friction, tc, shear)
             hits += played
             work += turns + cells + 1
         loops_cut(cells, cell)
@@ -403,6 +457,13 @@ def summary(cells, cell: cella, t_stop):
 
 
 @ti.kernel
+def shear_flow(c: ti.f64, vel: vec3a):
+    """v <- S(c) v for every sphere: the free flight of the frame's velocities to a stop."""
+    for i in vel:
+        vel[i] = shear_map(vel[i], c)
+
+
+@ti.kernel
 def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, rough: ti.template()):
     """v <- (v - drift) factor, w <- w factor (see Engine._begin_rescale)."""
     for i in vel:
@@ -411,18 +472,48 @@ def scale_velocities(factor: ti.f64, drift: vec3, vel: vec3a, spin: vec3a, rough
             spin[i] = spin[i] * factor
 
 
+def shear_norm(c: float) -> float:
+    """The norm of the shear map S(s) for |a s| <= |c| (its largest singular value, |c|/2 +
+    sqrt(1 + c^2/4)), rounded up; 1 where c is not finite (a gas at rest has no window end)."""
+    if not math.isfinite(c) or c == 0.0:
+        return 1.0  # exactly: a = 0 plays as the unsheared engine, bit for bit
+    c = abs(c)
+    return (0.5 * c + math.sqrt(1.0 + 0.25 * c * c)) * (1.0 + 2.0 ** -40)
+
+
+def shear_observables(state, density: float) -> dict:
+    """``pressure_tensor`` (n <V_i V_j> of the peculiar velocities: xx, yy, zz, xy, xz, yz) and
+    ``mean_spin`` of a state, physical units.
+
+    Args:
+        state: the engine's state (velocities at the engine's time).
+        density: the number density n.
+
+    Returns:
+        {"pressure_tensor": array of 6, "mean_spin": array of 3}.
+    """
+    scale = state.velocity_scale
+    v = state.velocity.to_numpy() / scale
+    v = v - v.mean(axis=0)
+    w = state.spin.to_numpy() / scale
+    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    tensor = np.array([density * np.mean(v[:, i] * v[:, j]) for i, j in pairs])
+    return {"pressure_tensor": tensor, "mean_spin": w.mean(axis=0)}
+
+
 class DSMCEngine(Engine):
     """DSMC of the homogeneous Enskog-Boltzmann equation (see the module docstring).
 
     ``seed`` keys the random numbers (the scene's seed), ``packing_fraction`` sets the density
-    and g(a); ``cell_size`` and ``window`` as in the module docstring (tests).
+    and g(a); ``cell_size`` and ``window`` as in the module docstring (tests); ``shear_rate``
+    (a = du_x/dy, physical; None: no shear) plays uniform shear flow (docs/shear.md).
     """
 
     name = "dsmc"
     checkpoint_skip = Engine.checkpoint_skip + ("vel_to", "spin_to", "last_to")
 
     def __init__(self, *args, seed: int = 1, packing_fraction: float, cell_size: int = CELL_SIZE,
-                 window: float = WINDOW, **kwargs):
+                 window: float = WINDOW, shear_rate: float | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         st = self.state
         n = st.n
@@ -431,6 +522,10 @@ class DSMCEngine(Engine):
         self.seed = int(seed) & keyed.MASK64
         self.packing_fraction = packing_fraction
         self.window_length = window
+        self.sheared = shear_rate is not None
+        self.shear_rate = float(shear_rate or 0.0)
+        self._frame = 0.0  # internal time of the stored velocities (under shear, docs/shear.md)
+        self._bound = 1.0  # the factor of the speed bounds in this window (under shear)
         density = 6.0 * packing_fraction / math.pi
         self.collision_rate_factor = math.pi * theory.contact_value(packing_fraction) * density  # pi a^2 g n
         self.cells = max(1, round(n / cell_size))
@@ -452,7 +547,7 @@ class DSMCEngine(Engine):
         self.vel_to = ti.Vector.ndarray(3, ti.f64, shape=n if shuffle else 1)
         self.spin_to = ti.Vector.ndarray(3, ti.f64, shape=n if shuffle else 1)
         self.last_to = arr(ti.f64, n if shuffle and self.rule.tc else 1, -math.inf)
-        self.par = ti.ndarray(ti.f64, shape=8)
+        self.par = ti.ndarray(ti.f64, shape=PAR_SLOTS)
         self.cell = ti.ndarray(ti.f64, shape=(self.cells + 1, X_COLUMNS))
         self.cell.fill(0.0)
         self.window = 0
@@ -470,7 +565,20 @@ class DSMCEngine(Engine):
         st = self.state
         self.par.from_numpy(np.array([self.collision_rate_factor, self.normal_restitution,
                                       self.tangential_restitution, self.friction, st.inertia_factor,
-                                      self.tc, self._epoch, st.velocity_scale], dtype=np.float64))
+                                      self.tc, self._epoch, st.velocity_scale,
+                                      self.shear_rate * st.velocity_scale, self._frame, self._bound],
+                                     dtype=np.float64))
+
+    def _flush_shear(self) -> None:
+        """Under shear: fly every stored velocity from the frame's time to now (S(a s), exact),
+        so that the state holds the peculiar velocities at the engine's time."""
+        if not self.sheared or self._now == self._frame:
+            return
+        st = self.state
+        shear_flow(self.shear_rate * st.velocity_scale * (self._now - self._frame), st.velocity)
+        self._frame = self._now
+        self._write_par()
+        self.__dict__.pop("_sums_kept", None)  # the velocities changed without a collision
 
     def _cell_arrays(self):
         st = self.state
@@ -488,6 +596,7 @@ class DSMCEngine(Engine):
         """Close the window that ended (if any), rescale if the gas has cooled, deal the spheres
         into cells afresh and fix the new window's end."""
         st = self.state
+        self._flush_shear()
         if self.window_end > -math.inf:  # the window that ended (deal adds its counts to total)
             self._loss_done = self._energy_lost
             self.window += 1
@@ -495,23 +604,27 @@ class DSMCEngine(Engine):
         if T < self.reference_temperature / self.rescale_factor:  # needs_rescale, read once
             factor, drift = self._begin_rescale()
             scale_velocities(factor, drift, st.velocity, st.spin, self.rule.rough)
+            self._frame = self._now
             self._write_par()
             T *= factor ** 2
             R *= factor ** 2
         self._window_heat = T + R  # an upper bound of T in the window, less its losses (_collision_rate)
+        rate = self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)  # Enskog's, per sphere
+        self.window_end = self._now + (self.window_length / rate if rate > 0 else math.inf)
+        if self.sheared:
+            self._bound = shear_norm(self.shear_rate * st.velocity_scale * (self.window_end - self._now))
+            self._write_par()
         shuffle = self.cells > 1
         r = self.rule
         deal(self.seed, self.window, self.cells, self.feistel_rounds, self.low_bits, self.high_bits, shuffle,
              self._now, st.velocity, st.spin, self.last_collision, self.vel_to, self.spin_to, self.last_to,
-             self.speed, self.par, self.cell, r.tc, launch_spread())
+             self.speed, self.par, self.cell, r.tc, launch_spread(), self.sheared)
         self._check_loops(self.cell.to_numpy()[self.cells, 3])
         if shuffle:
             st.velocity, self.vel_to = self.vel_to, st.velocity
             st.spin, self.spin_to = self.spin_to, st.spin
             if r.tc:
                 self.last_collision, self.last_to = self.last_to, self.last_collision
-        rate = self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)  # Enskog's, per sphere
-        self.window_end = self._now + (self.window_length / rate if rate > 0 else math.inf)
 
     def _play(self, t_stop: float, collision_stop: int, in_order: bool) -> None:
         """Play the cells up to internal time t_stop (and collision_stop, see the kernels), in
@@ -523,7 +636,7 @@ class DSMCEngine(Engine):
         while True:
             tests = self.tests
             out = kernel(self.seed, self.window, self.cells, t_stop, collision_stop, launch_work(),
-                         *self._cell_arrays(), r.rough, r.friction, r.tc, launch_spread())
+                         *self._cell_arrays(), r.rough, r.friction, r.tc, launch_spread(), self.sheared)
             self._take(out)
             if not out[6] or (stops_in_collisions and self.collisions >= collision_stop) or self.tests == tests:
                 break
@@ -543,6 +656,10 @@ class DSMCEngine(Engine):
         """Nothing to do: the state's velocities and spins are the engine's."""
 
     def _advance(self, until_time: float, until_collisions: float) -> None:
+        self._play_until(until_time, until_collisions)
+        self._flush_shear()
+
+    def _play_until(self, until_time: float, until_collisions: float) -> None:
         collision_stop = int(min(until_collisions, NO_LIMIT))
         while self.collisions < collision_stop:
             if not self._now < self.window_end:
@@ -586,6 +703,15 @@ class DSMCEngine(Engine):
             T = max(self._window_heat - lost, 0.0)
         enskog = 0.5 * self.state.n * self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)
         return max(enskog, 1e-300)
+
+    def observables(self) -> dict:
+        """The engine's observables; under shear also ``pressure_tensor`` (the kinetic P_ij =
+        n <V_i V_j>, components xx, yy, zz, xy, xz, yz; dilute: no collisional transfer) and
+        ``mean_spin`` (<w>, 3 components), physical units."""
+        out = super().observables()
+        if self.sheared:
+            out.update(shear_observables(self.state, 6.0 * self.packing_fraction / math.pi))
+        return out
 
     def counters(self) -> dict:
         return {"collisions": self.collisions, "windows": self.window, "cells": self.cells,
