@@ -198,3 +198,104 @@ def sonine_ratio(normal_restitution: float, tangential_restitution: float, inert
     rho = p1 / p2
     c = (co.A * rho - co.C) / (2.0 * co.B)
     return c + math.sqrt(c * c + rho)
+
+
+# --------------------------------------------------------------------------- uniform shear flow
+# (docs/shear.md: the steady state of the homogeneous, dilute uniform shear flow in Grad's linear
+# closure, which the BGK-like kinetic model with its frequency fitted to the viscosity shares)
+
+
+def viscosity_frequency(packing_fraction: float, temperature: float) -> float:
+    """nu_0 = p / eta_0 = (16/5) a^2 n g(a) sqrt(pi T / M) = (4/5) omega_E: the frequency of the
+    elastic smooth spheres' Navier-Stokes viscosity (with Enskog's g(a) in the rate), the unit of
+    the reduced shear rate a* = a / nu_0."""
+    return 0.8 * enskog_collision_rate(packing_fraction, temperature)
+
+
+def shear_temperature_ratio(normal_restitution: float, tangential_restitution: float,
+                            inertia_factor: float) -> float:
+    """R/T of steady uniform shear flow: the shear does not act on the spins, so the rotational
+    two-temperature equation alone, B T = C R, sets r = B / C = eta_t k / (k - eta_t)
+    (docs/shear.md); 0 for smooth spheres (beta = -1, where R never changes)."""
+    co = coefficients(normal_restitution, tangential_restitution, inertia_factor)
+    return 0.0 if co.B == 0.0 else co.B / co.C
+
+
+def shear_stress_rate(normal_restitution: float, tangential_restitution: float, inertia_factor: float,
+                      temperature_ratio: float) -> float:
+    """nu_eta / nu_0: the rate at which collisions relax the traceless pressure tensor of a Grad
+    distribution, in units of nu_0 (docs/shear.md),
+    4 eta_t + 2 d - 4 eta_t^2 - 4 eta_t d - d^2 + eta_t^2 r / (6 k), d = eta_n - eta_t,
+    eta_n = (1 + e) / 2, r = R/T. Smooth: (1 + e)(3 - e) / 4; elastic perfectly rough at r = 1:
+    Pidduck's (6 + 13 k) / (6 (1 + k)^2)."""
+    k = inertia_factor
+    eta_n = 0.5 * (1.0 + normal_restitution)
+    eta_t = tangential_eta(tangential_restitution, k)
+    d = eta_n - eta_t
+    return (4.0 * eta_t + 2.0 * d - 4.0 * eta_t ** 2 - 4.0 * eta_t * d - d * d
+            + eta_t ** 2 * temperature_ratio / (6.0 * k))
+
+
+@dataclass(frozen=True)
+class ShearSteadyState:
+    """The steady uniform shear flow of docs/shear.md, in units of nu_0 (:func:`viscosity_frequency`)
+    and p = n T: ``shear_rate`` a*, ``cooling_rate`` zeta*, ``stress_rate`` nu_eta*,
+    ``viscosity`` eta* = -P_xy / (p a*), ``pressure`` (P_xx, P_yy, P_zz, P_xy) / p,
+    ``temperature_ratio`` R/T."""
+
+    shear_rate: float
+    cooling_rate: float
+    stress_rate: float
+    viscosity: float
+    pressure: tuple[float, float, float, float]
+    temperature_ratio: float
+
+    @property
+    def normal_stress_differences(self) -> tuple[float, float]:
+        """((P_xx - P_yy) / p, (P_yy - P_zz) / p)."""
+        xx, yy, zz, _ = self.pressure
+        return xx - yy, yy - zz
+
+    def temperature(self, shear_rate: float, packing_fraction: float) -> float:
+        """The steady T of a gas sheared at rate a (physical), from a* = a / nu_0(T).
+
+        Args:
+            shear_rate: a = du_x/dy.
+            packing_fraction: phi (sets n and g(a)).
+
+        Returns:
+            T with a / nu_0(T) = a*.
+        """
+        unit = viscosity_frequency(packing_fraction, 1.0)  # nu_0 at T = 1; nu_0 ~ sqrt(T)
+        return (abs(shear_rate) / (self.shear_rate * unit)) ** 2
+
+
+def shear_steady_state(normal_restitution: float, tangential_restitution: float,
+                       inertia_factor: float) -> ShearSteadyState:
+    """The steady state of dilute uniform shear flow (docs/shear.md): R/T = B/C, zeta* =
+    (5/3)(A - B R/T), nu_eta* (:func:`shear_stress_rate`), P_yy = P_zz = p (1 - zeta*/nu_eta*),
+    P_xx = p (1 + 2 zeta*/nu_eta*), P_xy = -p a* (nu_eta* - zeta*) / nu_eta*^2 and the energy
+    balance -(2/3) a* P_xy / p = zeta*, so a*^2 = (3/2) zeta* nu_eta*^2 / (nu_eta* - zeta*).
+
+    Args:
+        normal_restitution: e.
+        tangential_restitution: beta.
+        inertia_factor: k (I = k M a^2 / 4... in the project's units, I = k / 4).
+
+    Returns:
+        :class:`ShearSteadyState`.
+    """
+    e, beta, k = normal_restitution, tangential_restitution, inertia_factor
+    co = coefficients(e, beta, k)
+    r = shear_temperature_ratio(e, beta, k)
+    zeta = 5.0 / 3.0 * (co.A - co.B * r)
+    nu = shear_stress_rate(e, beta, k, r)
+    if zeta <= 0.0:  # elastic: no steady state (the shear heats the gas for ever)
+        a_star = 0.0
+    else:
+        a_star = math.sqrt(1.5 * zeta * nu * nu / (nu - zeta))
+    eta = (nu - zeta) / (nu * nu)
+    yy = 1.0 - zeta / nu
+    return ShearSteadyState(shear_rate=a_star, cooling_rate=zeta, stress_rate=nu, viscosity=eta,
+                            pressure=(1.0 + 2.0 * zeta / nu, yy, yy, -a_star * eta),
+                            temperature_ratio=r)
