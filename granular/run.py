@@ -55,6 +55,9 @@ def state_from_checkpoint(ck: Checkpoint, scene: Scene):
     from .state import State
 
     a = ck.arrays
+    if "state.position" not in a:  # a dsmc run: velocities and spins only
+        return State.without_positions(a["state.velocity"], a["state.spin"], scene.system.box_length,
+                                       scene.system.inertia_factor)
     return State.from_numpy(a["state.position"], a["state.velocity"], a["state.spin"],
                             scene.system.box_length, scene.system.inertia_factor,
                             orientation="state.orientation" in a)
