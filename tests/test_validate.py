@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from granular.cumulants import CUMULANT_NAMES
-from granular.validation import engines, figures, non_gaussian, rates, ratio
+from granular.validation import engines, figures, non_gaussian, rates, ratio, shear
 from granular.validation.jobs import homogeneity, run_job
 from granular.validation.report import SECTIONS, write_report
 
@@ -62,6 +62,7 @@ CASES = {
                                               extra=("run.until_collisions_per_particle=3",))),
     "engines": (engines, lambda: _tiny(engines.jobs(True), groups=3, n=108,
                                         extra=("run.until_collisions_per_particle=2",))),
+    "shear": (shear, lambda: _tiny(shear.jobs(True), groups=2, n=500, extra=("run.until_collisions_per_particle=8",))),
 }
 
 

@@ -20,6 +20,7 @@ from ..triggers import AtTimes, EveryCollisions, Trigger
 
 # Homogeneity is judged on a grid of HOMOGENEITY_CELLS^3 coarse cells (see homogeneity()).
 HOMOGENEITY_CELLS = 6
+PRESSURE_COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")  # the order of the pressure_tensor series
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,8 @@ class Recorder(Observer):
         row = {k: o[k] for k in ("time", "collisions_per_particle", "collisions", "temperature_translational",
                                  "temperature_rotational")}
         row.update({k: o[k] for k in CUMULANT_NAMES if k in o})
+        if "pressure_tensor" in o:  # a sheared dsmc run (docs/shear.md)
+            row.update({f"pressure_{c}": v for c, v in zip(PRESSURE_COMPONENTS, o["pressure_tensor"])})
         if st.has_positions:  # the DSMC engine has none: homogeneous by construction
             row["density_index"], row["flow_index"] = homogeneity(st.wrapped_position(), st.physical_velocity(),
                                                                   st.box_length)

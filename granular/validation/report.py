@@ -20,7 +20,7 @@ from typing import Callable
 from .._version import __version__
 from ..machine import describe
 from ..runner import Cluster, ClusterError, Runner
-from . import engines, figures, non_gaussian, rates, ratio
+from . import engines, figures, non_gaussian, rates, ratio, shear
 from .jobs import Job, run_job
 
 
@@ -39,6 +39,7 @@ SECTIONS = (
     Section("cumulants", non_gaussian.jobs, non_gaussian.report, 0.3),
     Section("enskog", rates.enskog_jobs, rates.enskog_report, 0.1),
     Section("engines", engines.jobs, engines.report, 0.2),
+    Section("shear", shear.jobs, shear.report, 0.5),
 )
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 

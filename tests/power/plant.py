@@ -23,6 +23,8 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
 - ``rescale_stepped``: stepped's rescale scales the velocities but not the spins;
 - ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
 - ``orientation_stepped``: stepped turns orientations the wrong way;
+- ``shear_rate_dsmc``: dsmc's shear flight uses 1.05 a (the free flight of the peculiar
+  velocities, dV_x/dt = -1.05 a V_y; the scene and the energy balance keep a);
 - ``movie_channels``: movies are written in BGR order;
 - ``movie_frame_order``: movie frames are written in swapped pairs.
 """
@@ -48,6 +50,7 @@ TANGENTIAL_ERROR = 0.02
 CONTACT_VALUE_ERROR = 0.02
 COOLING_RATE_ERROR = 0.03
 DROP_EVERY = 1000
+SHEAR_RATE_ERROR = 0.05
 
 _resolve = granular.collision.resolve
 _contact_time = granular.motion.contact_time
@@ -114,6 +117,12 @@ def pair_dropped(a, b):
     hi = ti.cast(ti.max(a, b), ti.i64)
     h = ((lo * ti.i64(100003) + hi) % ti.i64(1000003)) * ti.i64(40503) % ti.i64(1000003)
     return h % DROP_EVERY == 0
+
+
+@ti.func
+def shear_map_fast(v, c):
+    """dsmc.shear_map with the shear 5 % too strong."""
+    return ti.Vector([v[0] - (1.0 + SHEAR_RATE_ERROR) * c * v[1], v[1], v[2]])
 
 
 # --------------------------------------------------------------------------- plants
@@ -210,6 +219,11 @@ def plant_orientation_stepped() -> None:
     _stepped().turn_quaternion = turn_quaternion_backwards
 
 
+def plant_shear_rate_dsmc() -> None:
+    import granular.engines.dsmc as dsmc
+    dsmc.shear_map = shear_map_fast
+
+
 def plant_movie_channels() -> None:
     from granular.render.movie import MovieWriter
 
@@ -260,6 +274,7 @@ PLANTS = {
     "rescale_stepped": (plant_rescale_stepped, "stepped's rescale leaves the spins unscaled"),
     "friction_stepped": (plant_friction_stepped, "stepped ignores Walton friction"),
     "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),
+    "shear_rate_dsmc": (plant_shear_rate_dsmc, "dsmc's shear flight uses 1.05 a"),
     "movie_channels": (plant_movie_channels, "movies written in BGR order"),
     "movie_frame_order": (plant_movie_frame_order, "movie frames written in swapped pairs"),
 }

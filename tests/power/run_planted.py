@@ -38,6 +38,7 @@ FILES = {
     "rescale_stepped": ["test_stepped.py"],
     "friction_stepped": ["test_stepped.py"],
     "orientation_stepped": ["test_stepped.py"],
+    "shear_rate_dsmc": ["test_shear.py"],
     "movie_channels": ["test_render.py"],
     "movie_frame_order": ["test_render.py"],
 }
