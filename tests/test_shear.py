@@ -3,6 +3,7 @@ the energy balance of a sheared gas closes (viscous heating = kinetic energy gai
 in collisions), P_xy < 0 for a > 0, the steady state against Grad's closure (R/T, the reduced
 shear rate), checkpoints and SIGKILL resumes bit for bit, and [shear] refused where it is not."""
 
+import json
 import math
 import signal
 import subprocess
@@ -216,3 +217,60 @@ def test_bad_rate_names_the_field():
         load_scene_text(text, "t")
     r = _granular("run", "--set", "engine.kind=dsmc", "--set", "shear.rate=nan", "fig1")
     assert r.returncode == 2 and "shear.rate" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+SHEARED = dict(n=10_000, e=0.8, beta=0.3, rate=0.05, extra="tc = 1e-3", cell_size=2048, window=1.0)
+SHEARED_STOPS = [(10.0, math.inf), (math.inf, 3_777), (30.0, math.inf), (math.inf, 20_000)]
+
+
+def _sheared_run(**options):
+    eng = _engine(**{**SHEARED, **options})
+    for t, c in SHEARED_STOPS:
+        eng.advance(until_time=t, until_collisions=c)
+    return eng
+
+
+def test_the_device_launch_pattern_changes_nothing_under_shear(monkeypatch):
+    """Sheared, the play cut into launches of 300 loop turns a cell, each cell played by the
+    first of 64 threads (a device's pattern), gives the CPU's one-launch run bit for bit."""
+    from granular.engines import dsmc
+
+    straight = _sheared_run()
+    monkeypatch.setattr(dsmc, "launch_work", lambda: 300)
+    monkeypatch.setattr(dsmc, "launch_spread", lambda: 64)
+    cut = _sheared_run()
+    assert cut.cells == 5 and cut.collisions == straight.collisions == 20_000
+    for name in ("velocity", "spin"):
+        assert np.array_equal(getattr(cut.state, name).to_numpy(), getattr(straight.state, name).to_numpy())
+    assert (cut.time, cut.energy_lost, cut.tests) == (straight.time, straight.energy_lost, straight.tests)
+
+
+_VULKAN_SCRIPT = """
+import json, sys
+sys.path.insert(0, 'tests')
+from granular.device import init_taichi
+init_taichi('vulkan')
+from test_shear import _sheared_run
+eng = _sheared_run()
+print(json.dumps({"collisions": eng.collisions, "tests": eng.tests, "time": eng.time,
+                  "velocity": eng.state.velocity.to_numpy().tolist(), "spin": eng.state.spin.to_numpy().tolist()}))
+"""
+
+
+@pytest.mark.vulkan
+def test_sheared_dsmc_on_vulkan_is_the_cpu_run_to_round_off():
+    """The sheared scene on Vulkan (bounded launches) and on the CPU: the same collisions, tests
+    and time, velocities and spins within 1e-12 (as tests/test_dsmc_vulkan.py's unsheared run)."""
+    from test_dsmc_vulkan import NO_VULKAN, vulkan_found
+
+    if not vulkan_found():
+        pytest.skip(NO_VULKAN)
+    out = subprocess.run([sys.executable, "-c", _VULKAN_SCRIPT], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr[-3000:]
+    vk = json.loads(out.stdout.strip().splitlines()[-1])
+    cpu = _sheared_run()
+    assert (vk["collisions"], vk["tests"]) == (cpu.collisions, cpu.tests)
+    assert abs(vk["time"] / cpu.time - 1) < 1e-12
+    for name in ("velocity", "spin"):
+        assert np.max(np.abs(np.array(vk[name]) - getattr(cpu.state, name).to_numpy())) < 1e-12, name
