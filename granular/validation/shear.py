@@ -75,7 +75,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
     if not groups:
         return "\n".join(lines + ["No runs finished yet.", ""]), "no runs finished yet"
     rows, points = [], []
-    for runs in groups.values():
+    for runs in sorted(groups.values(), key=lambda rs: (rs[0]["job"]["params"]["e"], rs[0]["job"]["params"]["beta"])):
         q = runs[0]["job"]["params"]
         th = theory.shear_steady_state(q["e"], q["beta"], K)
         m = {k: mean_error(v) for k, v in steady_means(runs).items()}
