@@ -58,6 +58,7 @@ REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G
 DEVICE_WORK = 16384  # on a device, loop turns a cell plays in one launch (docs/backends-dsmc.md)
 DEVICE_SPREAD = 64  # on a device, threads a cell (one workgroup: its loops share no SIMD vector)
 CPU_SPREAD = 512    # on the CPU, loop iterations a cell: one task of Taichi's thread pool (cell_block_dim)
+SHEAR_FLIGHT = 1.0  # under shear, the largest |a| L of a window: F <= 1.62 (docs/shear.md; measured: half the tests of no cap)
 DEVICE_CELL_LIMIT = 40000  # on llvmpipe, the largest cell whose majorant and work fit 65535 loop turns
 
 # slots of ``par`` (f64, set by the host); the last three for uniform shear flow (docs/shear.md):
@@ -612,6 +613,9 @@ class DSMCEngine(Engine):
         rate = self.collision_rate_factor * 4.0 * math.sqrt(T / math.pi)  # Enskog's, per sphere
         self.window_end = self._now + (self.window_length / rate if rate > 0 else math.inf)
         if self.sheared:
+            a_internal = abs(self.shear_rate) * st.velocity_scale
+            if a_internal * (self.window_end - self._now) > SHEAR_FLIGHT:
+                self.window_end = self._now + SHEAR_FLIGHT / a_internal
             self._bound = shear_norm(self.shear_rate * st.velocity_scale * (self.window_end - self._now))
             self._write_par()
         shuffle = self.cells > 1
