@@ -280,7 +280,7 @@ def shear_steady_state(normal_restitution: float, tangential_restitution: float,
     Args:
         normal_restitution: e.
         tangential_restitution: beta.
-        inertia_factor: k (I = k M a^2 / 4... in the project's units, I = k / 4).
+        inertia_factor: k (I = k / 4 in the units M = 1, diameter 1).
 
     Returns:
         :class:`ShearSteadyState`.
