@@ -163,6 +163,14 @@ class Forcing:
     spins: bool = param(False, doc="kick the spins too (variance strength x interval / I per component)")
 
 
+@dataclass(frozen=True)
+class Shear:
+    """Uniform shear flow, the homogeneous form (dsmc only for now, docs/shear.md)."""
+
+    rate: float = param(lo=-1e6, hi=1e6, doc="a = du_x/dy: the peculiar velocities obey dV_x/dt = -a V_y "
+                                              "between collisions")
+
+
 SECTIONS: dict[str, type] = {
     "system": System,
     "collision": Collision,
@@ -178,6 +186,7 @@ OPTIONAL_SECTIONS: dict[str, type] = {
     "render": RenderSettings,
     "forcing": Forcing,
     "analysis": AnalysisSettings,
+    "shear": Shear,
 }
 TOP_LEVEL_KEYS = ("description",)
 
@@ -201,6 +210,7 @@ class Scene:
     render: RenderSettings | None = None
     forcing: Forcing | None = None
     analysis: AnalysisSettings | None = None
+    shear: Shear | None = None
 
     def resolved(self) -> dict:
         """Every value, defaults included, as plain data."""
@@ -242,6 +252,9 @@ def _cross_checks(scene: Scene) -> None:
     """Checks that involve more than one field."""
     s = scene.system
     L = s.box_length
+    if scene.shear is not None and scene.engine.kind != "dsmc":
+        raise SceneError(f"[shear] is only in engine.kind = 'dsmc' for now (engine.kind = "
+                         f"'{scene.engine.kind}' has no Lees-Edwards boundaries yet)")
     if scene.engine.kind == "dsmc":
         _dsmc_checks(scene)
     elif L < 4.0:

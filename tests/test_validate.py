@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from granular.cumulants import CUMULANT_NAMES
-from granular.validation import driven, engines, figures, non_gaussian, rates, ratio
+from granular.validation import driven, engines, figures, non_gaussian, rates, ratio, shear
 from granular.validation.jobs import homogeneity, run_job
 from granular.validation.report import SECTIONS, write_report
 
@@ -64,6 +64,7 @@ CASES = {
                                         extra=("run.until_collisions_per_particle=2",))),
     "driven": (driven, lambda: _tiny(driven.steady_jobs(True), groups=2, n=256, extra=("run.until_time=100",))),
     "mpemba": (driven, lambda: _tiny(driven.mpemba_jobs(True), groups=4, n=256, extra=("run.until_time=20",))),
+    "shear": (shear, lambda: _tiny(shear.jobs(True), groups=2, n=500, extra=("run.until_collisions_per_particle=8",))),
 }
 
 
@@ -321,8 +322,6 @@ def _check_figure(name: str, results: list[dict], figure) -> int:
     """The plotted ensemble means and error bars of the sections whose first panel holds them
     (enskog: rate / Enskog against phi; engines: T(s) of each engine; figures: T(tau) of Fig. 1),
     against numpy from the records. Returns the number of series checked."""
-    from granular import theory
-
     drawn = _plotted(figure)
     if name == "enskog":
         expected = _expected_enskog(results)[0]

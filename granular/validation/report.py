@@ -20,7 +20,7 @@ from typing import Callable
 from .._version import __version__
 from ..machine import describe
 from ..runner import Cluster, ClusterError, Runner
-from . import clustering, driven, engines, figures, non_gaussian, rates, ratio
+from . import clustering, driven, engines, figures, non_gaussian, rates, ratio, shear
 from .jobs import Job, run_job
 
 
@@ -42,6 +42,7 @@ SECTIONS = (
     Section("driven", driven.steady_jobs, driven.steady_report, 3.0),
     Section("mpemba", driven.mpemba_jobs, driven.mpemba_report, 1.5),
     Section("clustering", clustering.jobs, clustering.report, 1.0),
+    Section("shear", shear.jobs, shear.report, 0.5),
 )
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 
