@@ -36,7 +36,8 @@ def outcome(eng) -> dict:
 
 def test_every_launch_layout_gives_the_same_run_bit_for_bit():
     """The serial task, the parallel tasks with 1, 2 and 8 rounds unrolled per launch, and plain
-    kernel calls instead of bound launches: one run, to the last bit (the pending lists fill in
+    kernel calls instead of bound launches, the step's start as five kernels (the layout of
+    Vulkan and Metal), with lists gathered sphere by sphere: one run, to the last bit (the pending lists fill in
     thread order, but no result depends on that order, and every sum is of integers or taken
     in a fixed order). The exact rule with a step of 0.5 mean free times needs several rounds
     per step, so 1 and 2 rounds per launch relaunch within steps; N = 4000 gives the rounds
@@ -47,7 +48,12 @@ def test_every_launch_layout_gives_the_same_run_bit_for_bit():
                           ("K=1", dict(parallel=True, rounds_per_launch=1)),
                           ("K=2", dict(parallel=True, rounds_per_launch=2)),
                           ("K=8", dict(parallel=True, rounds_per_launch=8)),
-                          ("plain", dict(parallel=False, bind=False))):
+                          ("plain", dict(parallel=False, bind=False)),
+                          # the Vulkan layout: begin_kernel as five kernels, lists gathered
+                          ("parts", dict(parallel=True, begin_parts=True, gather_lists=False)),
+                          ("parts+gather", dict(parallel=True, begin_parts=True, gather_lists=True)),
+                          ("serial parts+gather", dict(parallel=False, begin_parts=True, gather_lists=True,
+                                                       bind=False))):
         eng = make_engine("stepped", fresh(), scene, record=True, **options)
         eng.advance(until_collisions=4000)
         runs[name] = outcome(eng)

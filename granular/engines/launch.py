@@ -101,10 +101,17 @@ class PlainKernel:
         return self._kernel(*self._args)
 
 
+# the backends on which bound launches are proven, bit for bit against plain calls, by a test
+# (tests/test_stepped_launches.py); elsewhere kernels are launched by plain calls
+PROVEN_ARCHES = ("cpu",)
+
+
 def bound(kernel: Callable, args: Sequence, plain: bool = False) -> BoundKernel | PlainKernel:
-    """``kernel`` with ``args`` bound once (:class:`BoundKernel`), or plain calls where asked or
-    where this Taichi lacks the launch path."""
-    if not plain:
+    """``kernel`` with ``args`` bound once (:class:`BoundKernel`), or plain calls where asked,
+    on a backend not in PROVEN_ARCHES, or where this Taichi lacks the launch path."""
+    from ..device import running_arch
+
+    if not plain and (running_arch() or "cpu") in PROVEN_ARCHES:
         try:
             return BoundKernel(kernel, args)
         except AttributeError:

@@ -72,6 +72,7 @@ from ..motion import contact_time, turn_quaternion
 from ..state import vec3
 from . import reduce, tournament, verlet
 from .base import CollapseError, Engine
+from ..device import running_arch
 from .launch import bound
 
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
@@ -96,6 +97,12 @@ PARALLEL_MIN_N = 20_000  # below, each kernel of a step is one serial task (docs
 ROUNDS_PER_LAUNCH = 2  # rounds unrolled in one launch of the parallel step
 MAX_OBSERVATIONS = 256  # observation times per advance (the simulation hands at most this many)
 CELLS_PER_SPHERE = 2  # the cell list has at most this many cells per sphere (larger cells if dilute)
+# backends whose kernels take at most 32 (Vulkan on Mesa's llvmpipe; Metal: 31) arrays: there
+# begin_kernel (45) runs as its five parts (docs/performance.md, "Backends")
+BEGIN_PARTS = ("vulkan", "metal")
+# backends where the lists are built by verlet.build_lists_gather (the atomic slots of
+# verlet.build_lists lose pairs on Mesa's llvmpipe; docs/performance.md, "Backends")
+GATHER_LISTS = ("vulkan",)
 
 # i32 counters and flags ``lc``
 (L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE, L_GO, L_CUR, L_RID, L_NCELL,
@@ -446,16 +453,11 @@ def sum_of_top2(chunk: f64a, nch):
 
 
 @ti.func
-def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a,
-               last: f64a, cand_t: f64a, cand_p: i32a, ident: i32a, ref: vec3a, dstart: f64a, cell: i32a,
-               count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a,
-               pend_mark: i32a, pend: i32a, pair_i: i32a, lc: i32a, tot: i64a, dstats: i64a, bins: i64a,
-               par: f64a, gap: f64a, chunk: f64a, ichunk: i32a,
-               ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
-               ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
-               sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a, cap, ncell_max, sort_every, max_rounds,
-               flags, rough: ti.template(), orientation: ti.template(), real: ti.template()):
-    """Phases 1-5 of a step (module docstring), each gated by ``mode`` and the device flags."""
+def begin_lists(mode, t0, t1, pos: vec3a, vel: vec3a, path: f64a, ref: vec3a, dstart: f64a, cell: i32a,
+                count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, lc: i32a, dstats: i64a, par: f64a,
+                chunk: f64a, ichunk: i32a, ncell_max, sort_every, real: ti.template()):
+    """Phases 1-3 of a step up to the spheres' order in cells: what the launch does, the bound,
+    the skin and step length of fresh lists, and the cell list."""
     n = pos.shape[0]
     L = par[P_L]
     nch = reduce.chunks_of(n)
@@ -516,14 +518,36 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
         dstats[S_REBUILDS] += 1
         dstats[S_SORTS] += lc[L_SORT]
         lc[L_REBUILT] = 1
-    # ---- 3. cells, the spatial sort, the lists
+    # ---- 3. cells, the spatial sort (begin_sort), the lists (begin_predict)
     ncell = lc[L_NCELL]
     verlet.bin_spheres(lc[L_REBUILD], pos, ref, dstart, cell, count, L, ncell, real)
     verlet.sort_by_cell(lc[L_REBUILD], pos, cell, count, start, sorted_ids, sorted_pos, ncell, ichunk)
+
+
+@ti.func
+def begin_sort(sorted_ids: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, last: f64a,
+               ident: i32a, ref: vec3a, lc: i32a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a,
+               flags, rough: ti.template(), orientation: ti.template()):
+    """Phase 3's spatial sort, when the lists are rebuilt and a sort is due."""
     sort_spheres(lc[L_REBUILD] * lc[L_SORT], sorted_ids, pos, vel, spin, quat, clock, last, ident, ref,
                  sp_vec, sp_quat, sp_f64, sp_i32, flags, rough, orientation)
-    verlet.build_lists(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell, cap, lc,
-                       L_OVERFLOW, gap)
+
+
+@ti.func
+def begin_predict(pos: vec3a, vel: vec3a, clock: f64a, cand_t: f64a, cand_p: i32a, start: i32a,
+                  sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a, lc: i32a, par: f64a, gap: f64a, cap,
+                  gather: ti.template()):
+    """Phase 3's lists (``gather``: each sphere writes only its own, verlet.build_lists_gather)
+    and phase 4: every candidate over the new lists."""
+    n = pos.shape[0]
+    L = par[P_L]
+    ncell = lc[L_NCELL]
+    if ti.static(gather):
+        verlet.build_lists_gather(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell,
+                                  cap, lc, L_OVERFLOW, gap)
+    else:
+        verlet.build_lists(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell, cap,
+                           lc, L_OVERFLOW, gap)
     if lc[L_REBUILD]:
         if lc[L_OVERFLOW] > 0:
             lc[L_STATUS] = OVERFLOW
@@ -531,11 +555,26 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
     # ---- 4. every candidate over the new lists
     for i in range(lc[L_REBUILD] * (1 if lc[L_STATUS] != OVERFLOW else 0) * n):
         predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, par[P_TOL])
-    # ---- 5. the checkpoint, the pending spheres and the first pairs
+
+
+@ti.func
+def begin_checkpoint(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a, last: f64a,
+                     cand_t: f64a, cand_p: i32a, lc: i32a, tot: i64a, bins: i64a,
+                     ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+                     ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
+                     flags, rough: ti.template(), orientation: ti.template()):
+    """Phase 5's checkpoint (when this launch resolves and asks for one)."""
     go_ck = lc[L_GO] if (mode & M_CHECKPOINT) != 0 else 0
     copy_state(go_ck, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, tot, bins,
                ck_pos, ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
                ck_bins, flags, rough, orientation)
+
+
+@ti.func
+def begin_pending(cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, pend_mark: i32a, pend: i32a, pair_i: i32a,
+                  lc: i32a, par: f64a, cap, max_rounds, flags):
+    """Phase 5's pending spheres and the first round's pairs."""
+    n = cand_t.shape[0]
     go_pend = lc[L_GO]  # (0 unless resolving)
     if go_pend:
         lc[L_PEND] = 0
@@ -554,6 +593,31 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
     if go_pend:
         lc[L_RID] += 1
         set_status(lc, flags, max_rounds)
+
+
+@ti.func
+def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a,
+               last: f64a, cand_t: f64a, cand_p: i32a, ident: i32a, ref: vec3a, dstart: f64a, cell: i32a,
+               count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a,
+               pend_mark: i32a, pend: i32a, pair_i: i32a, lc: i32a, tot: i64a, dstats: i64a, bins: i64a,
+               par: f64a, gap: f64a, chunk: f64a, ichunk: i32a,
+               ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+               ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
+               sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a, cap, ncell_max, sort_every, max_rounds,
+               flags, rough: ti.template(), orientation: ti.template(), real: ti.template()):
+    """Phases 1-5 of a step (module docstring), each gated by ``mode`` and the device flags: the
+    five parts in order (one kernel; a backend with few arguments a kernel launches them as
+    five, BEGIN_PARTS)."""
+    begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc, dstats,
+                par, chunk, ichunk, ncell_max, sort_every, real)
+    begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64, sp_i32,
+               flags, rough, orientation)
+    begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap, cap,
+                  False)
+    begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins,
+                     ck_pos, ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                     ck_bins, flags, rough, orientation)
+    begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
 
 
 @ti.func
@@ -629,6 +693,84 @@ def begin_kernel(mode: ti.i32, t0: ti.f64, t1: ti.f64, pos: vec3a, vel: vec3a, s
                        tot, dstats, bins, par, gap, chunk, ichunk, ck_pos, ck_vel, ck_spin, ck_quat, ck_clock,
                        ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot, ck_bins, sp_vec, sp_quat, sp_f64, sp_i32,
                        cap, ncell_max, sort_every, max_rounds, flags, rough, orientation, real)
+
+
+# The five parts of begin_kernel as kernels of their own, for a backend that takes fewer
+# arrays a kernel than begin_kernel's 45 (Vulkan, Metal: docs/performance.md, "Backends"); they
+# do what begin_kernel does, in the same order, each gated on the device as it is.
+@ti.kernel
+def begin_lists_kernel(mode: ti.i32, t0: ti.f64, t1: ti.f64, pos: vec3a, vel: vec3a, path: f64a, ref: vec3a,
+                       dstart: f64a, cell: i32a, count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a,
+                       lc: i32a, dstats: i64a, par: f64a, chunk: f64a, ichunk: i32a, ncell_max: ti.i32,
+                       sort_every: ti.i32, real: ti.template(), parallel: ti.template()):
+    if ti.static(parallel):
+        begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc,
+                    dstats, par, chunk, ichunk, ncell_max, sort_every, real)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc,
+                        dstats, par, chunk, ichunk, ncell_max, sort_every, real)
+
+
+@ti.kernel
+def begin_sort_kernel(sorted_ids: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a,
+                      last: f64a, ident: i32a, ref: vec3a, lc: i32a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a,
+                      sp_i32: i32a, flags: ti.i32, rough: ti.template(), orientation: ti.template(),
+                      parallel: ti.template()):
+    if ti.static(parallel):
+        begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64, sp_i32,
+                   flags, rough, orientation)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64,
+                       sp_i32, flags, rough, orientation)
+
+
+@ti.kernel
+def begin_predict_kernel(pos: vec3a, vel: vec3a, clock: f64a, cand_t: f64a, cand_p: i32a, start: i32a,
+                         sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a, lc: i32a, par: f64a, gap: f64a,
+                         cap: ti.i32, gather: ti.template(), parallel: ti.template()):
+    if ti.static(parallel):
+        begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap, cap,
+                      gather)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap,
+                          cap, gather)
+
+
+@ti.kernel
+def begin_checkpoint_kernel(mode: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a,
+                            path: f64a, last: f64a, cand_t: f64a, cand_p: i32a, lc: i32a, tot: i64a, bins: i64a,
+                            ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+                            ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a,
+                            ck_bins: i64a, flags: ti.i32, rough: ti.template(), orientation: ti.template(),
+                            parallel: ti.template()):
+    if ti.static(parallel):
+        begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins, ck_pos,
+                         ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                         ck_bins, flags, rough, orientation)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins, ck_pos,
+                             ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                             ck_bins, flags, rough, orientation)
+
+
+@ti.kernel
+def begin_pending_kernel(cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, pend_mark: i32a, pend: i32a,
+                         pair_i: i32a, lc: i32a, par: f64a, cap: ti.i32, max_rounds: ti.i32, flags: ti.i32,
+                         parallel: ti.template()):
+    if ti.static(parallel):
+        begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
 
 
 @ti.kernel
@@ -870,8 +1012,10 @@ class SteppedEngine(Engine):
     ``list_steps`` is how many steps the automatic skin lets a list last, ``sort_every`` how
     many list rebuilds pass between spatial sorts (0: never). ``parallel`` (default: N >=
     PARALLEL_MIN_N) runs a step as parallel tasks with ``rounds_per_launch`` rounds per launch,
-    else as one serial task. ``bind=False`` launches kernels by plain calls (a check of the
-    bound launches, module launch).
+    else as one serial task (on a device: always parallel). ``bind=False`` launches kernels by
+    plain calls (a check of the bound launches, module launch). ``begin_parts`` (default: on
+    the backends in BEGIN_PARTS) launches begin_kernel as its five parts, and ``gather_lists``
+    (default: on GATHER_LISTS) builds their lists by verlet.build_lists_gather.
     ``record=True`` keeps every collision (pair, physical time) for tests, see
     :meth:`collision_record`. More than ``max_rounds`` rounds in one step is taken for
     inelastic collapse.
@@ -893,7 +1037,7 @@ class SteppedEngine(Engine):
                  list_steps: float = 1.0, sort_every: int = SORT_EVERY,
                  parallel: bool | None = None, rounds_per_launch: int = ROUNDS_PER_LAUNCH, bind: bool = True,
                  record: bool = False, record_capacity: int = 1_000_000, max_rounds: int = 100_000,
-                 **kwargs):
+                 begin_parts: bool | None = None, gather_lists: bool | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         get = lambda name, default: getattr(settings, name, default) if settings is not None else default
         self.precision = get("precision", "f64")
@@ -914,10 +1058,17 @@ class SteppedEngine(Engine):
 
         st = self.state
         n, L = st.n, st.box_length
-        self.parallel = n >= PARALLEL_MIN_N if parallel is None else bool(parallel)
+        if parallel is None:  # a device always runs the parallel tasks (one serial task is one thread)
+            parallel = n >= PARALLEL_MIN_N or (running_arch() or "cpu") != "cpu"
+        self.parallel = bool(parallel)
         self.rounds_per_launch = rounds_per_launch
         self.sort_every = sort_every
         self._bind_plain = not bind
+        # begin_kernel as five kernels where a kernel takes few arrays (BEGIN_PARTS)
+        arch = running_arch() or "cpu"
+        self.begin_parts = arch in BEGIN_PARTS if begin_parts is None else bool(begin_parts)
+        # lists built without atomic slots where atomics in divergent loops lose updates
+        self.gather_lists = (arch in GATHER_LISTS if gather_lists is None else bool(gather_lists)) and self.begin_parts
         self.phi = n * math.pi / (6 * L ** 3)
         self.max_skin = L / 3.0 - 1.0 - 1e-9  # at least 3 cells of edge 1 + skin
         if self.max_skin <= 0.0:
@@ -1066,16 +1217,46 @@ class SteppedEngine(Engine):
                   self.dstats, self.bins, self.obs_t, self.par, self.chunk, self.rec_i, self.rec_j, self.rec_t,
                   self.cap, self.max_rounds, self.flags, r.rough, r.friction, self.orientation, self.real,
                   self.parallel, self.rounds_per_launch if self.parallel else 1]
-        self._begin = bound(begin_kernel, begin, plain=self._bind_plain)
+        if self.begin_parts:
+            self._begin = self._bind_parts()
+        else:
+            self._begin = [(bound(begin_kernel, begin, plain=self._bind_plain), ("mode", "t0", "t1"))]
         self._rounds = bound(rounds_kernel, rounds, plain=self._bind_plain)
+
+    def _bind_parts(self) -> list:
+        """begin_kernel as its five parts, each a kernel of at most 32 arrays (BEGIN_PARTS), with
+        the names of the scalars each takes at a launch."""
+        r, ck, sp, par = self.rule, self.ck, self.spare, self.parallel
+        plain = self._bind_plain
+        lists = [M_STEP, 0.0, 0.0, self.pos, self.vel, self.path, self.ref, self.dstart, self.cell, self.count,
+                 self.start, self.sorted_ids, self.sorted_pos, self.lc, self.dstats, self.par, self.chunk,
+                 self.ichunk, self.ncell_max, self.sort_every, self.real, par]
+        sort = [self.sorted_ids, self.pos, self.vel, self.spin, self.quat, self.clock, self.last, self.ident,
+                self.ref, self.lc, sp["vec"], sp["quat"], sp["f64"], sp["i32"], self.flags, r.rough,
+                self.orientation, par]
+        predict = [self.pos, self.vel, self.clock, self.cand_t, self.cand_p, self.start, self.sorted_ids,
+                   self.sorted_pos, self.nbr, self.nn, self.lc, self.par, self.gap, self.cap, self.gather_lists,
+                   par]
+        checkpoint = [M_STEP, self.pos, self.vel, self.spin, self.quat, self.clock, self.path, self.last,
+                      self.cand_t, self.cand_p, self.lc, self.tot, self.bins, *self._saved(ck), self.flags,
+                      r.rough, self.orientation, par]
+        pending = [self.cand_t, self.cand_p, self.nbr, self.nn, self.pend_mark, self.pend, self.pair_i, self.lc,
+                   self.par, self.cap, self.max_rounds, self.flags, par]
+        return [(bound(begin_lists_kernel, lists, plain=plain), ("mode", "t0", "t1")),
+                (bound(begin_sort_kernel, sort, plain=plain), ()),
+                (bound(begin_predict_kernel, predict, plain=plain), ()),
+                (bound(begin_checkpoint_kernel, checkpoint, plain=plain), ("mode",)),
+                (bound(begin_pending_kernel, pending, plain=plain), ())]
 
     def _launch(self, mode: int, t1: float) -> tuple[int, float, int, bool]:
         """One step's (or interval's) launches: the start, then rounds until the status is no
         longer GO. Returns (status, end of the step, collisions so far, whether the lists were
         rebuilt)."""
-        self._begin(mode=mode & M_BEGIN, t0=self._now, t1=t1)
+        scalars = dict(mode=mode & M_BEGIN, t0=self._now, t1=t1)
+        for part, names in self._begin:
+            part(**{name: scalars[name] for name in names})
         out = self._rounds(mode=mode & M_END)
-        launches = 2
+        launches = 1 + len(self._begin)
         while int(out[0]) == GO:
             out = self._rounds(mode=mode & M_END)
             launches += 1

@@ -179,3 +179,47 @@ def build_lists(go, sorted_pos: ti.template(), start: ti.template(), sorted_ids:
             nn[i] = cap
     if go:
         gap[1] = ti.min(gap[1], gap[0])
+
+
+@ti.func
+def build_lists_gather(go, sorted_pos: ti.template(), start: ti.template(), sorted_ids: ti.template(),
+                       nbr: ti.template(), nn: ti.template(), L, cut2, ncell, cap, lc: ti.template(),
+                       overflow: ti.template(), gap: ti.template()):
+    """The lists of :func:`build_lists` (the same pairs, in another order within a list), each
+    sphere scanning all 27 cells around its own and writing only its own list: no slot is
+    taken atomically. For the backends whose atomics in divergent loops lose updates (Mesa's
+    llvmpipe: docs/performance.md, "Backends"); twice the distances of build_lists."""
+    n = sorted_pos.shape[0]
+    if go:
+        lc[overflow] = 0
+        gap[0] = INF
+    for q in range(go * n):
+        i = sorted_ids[q]
+        ri = sorted_pos[q]
+        g = cell_coordinates(ri, L, ncell)
+        d2 = INF
+        m = 0
+        for k in range(27):
+            z, sz = wrap(g[2] + k // 9 - 1, ncell, L)
+            y, sy = wrap(g[1] + (k // 3) % 3 - 1, ncell, L)
+            x, sx = wrap(g[0] + k % 3 - 1, ncell, L)
+            c = x + ncell * (y + ncell * z)
+            d0 = ti.Vector([sx, sy, sz], dt=ti.f64) - ri
+            for s in range(start[c], start[c + 1]):
+                j = sorted_ids[s]
+                if j != i:
+                    dr = sorted_pos[s] + d0
+                    r2 = dr.dot(dr)
+                    if r2 < cut2:
+                        if j > i:
+                            d2 = ti.min(d2, r2)
+                        if m < cap:
+                            nbr[i * cap + m] = j
+                        m += 1
+        nn[i] = ti.min(m, cap)
+        if m > cap:
+            ti.atomic_max(lc[overflow], m)
+        if d2 < INF:
+            ti.atomic_min(gap[0], d2)
+    if go:
+        gap[1] = ti.min(gap[1], gap[0])
