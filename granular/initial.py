@@ -3,7 +3,8 @@ velocities and spins at exactly the requested temperatures, zero total momentum.
 
 Positions start on an FCC lattice with more sites than spheres (random vacancies), each site
 jittered by less than half the gap so nothing overlaps, and are then melted by a few elastic
-smooth collisions per particle (``melt``) so the start has the equilibrium hard-sphere fluid
+smooth collisions per particle (``melt``; by edmd on the CPU, by the parallel stepped engine
+on a device) so the start has the equilibrium hard-sphere fluid
 structure that Enskog's g(a) assumes. Velocities and spins are drawn afterwards. All random
 numbers come from one ``numpy.random.Generator`` seeded by the scene.
 """
@@ -43,8 +44,44 @@ def melt_collisions(scene) -> float:
     return given if given is not None else max(3.0, 60.0 * scene.system.packing_fraction)
 
 
+def melt_engine_for(scene) -> str:
+    """The engine that melts the start: the scene's ``initial.melt_engine``; ``auto`` is the
+    serial edmd on the CPU (the start of every earlier run, bit for bit) and the parallel
+    stepped engine (exact rule, elastic smooth) on a device, where a serial melt would run on
+    one thread (docs/design.md, "Backends").
+
+    Returns:
+        ``"edmd"`` or ``"stepped"``.
+    """
+    from .device import running_arch
+
+    chosen = getattr(scene.initial, "melt_engine", "auto")
+    if chosen != "auto":
+        return chosen
+    return "edmd" if (running_arch() or "cpu") == "cpu" else "stepped"
+
+
+def _melt(state, collisions: int, engine: str) -> None:
+    """``collisions`` elastic smooth collisions of ``state`` by ``engine`` (edmd or stepped)."""
+    from .collision import RuleFlags
+
+    rule = RuleFlags(rough=False, friction=False, tc=False)
+    if engine == "edmd":
+        from .engines.edmd import EventDrivenEngine
+
+        melt = EventDrivenEngine(state, rule, normal_restitution=1.0, tangential_restitution=-1.0,
+                                 friction=None, tc=None)
+    else:
+        from .engines.stepped import SteppedEngine
+
+        melt = SteppedEngine(state, rule, normal_restitution=1.0, tangential_restitution=-1.0,
+                             friction=None, tc=None, resolution="exact", observe_cumulants=False)
+    melt.advance(until_collisions=collisions)
+
+
 def make_initial_state(scene, orientation: bool = False):
-    """The scene's start: lattice, melted by elastic smooth EDMD, then fresh Maxwellian
+    """The scene's start: lattice, melted by elastic smooth collisions (:func:`melt_engine_for`),
+    then fresh Maxwellian
     velocities and spins at exactly T(0) and R(0) (see the module docstring).
 
     Needs Taichi initialised. Returns a :class:`granular.state.State`. The DSMC engine has no
@@ -52,8 +89,6 @@ def make_initial_state(scene, orientation: bool = False):
     """
     if scene.engine.kind == "dsmc":
         return velocities_only(scene)
-    from .collision import RuleFlags
-    from .engines.edmd import EventDrivenEngine
     from .state import State
 
     s, init = scene.system, scene.initial
@@ -64,10 +99,7 @@ def make_initial_state(scene, orientation: bool = False):
     melt_amount = melt_collisions(scene)
     if melt_amount > 0:
         state = State.from_numpy(position, melt_velocity, np.zeros((s.n, 3)), L, s.inertia_factor)
-        melt = EventDrivenEngine(state, RuleFlags(rough=False, friction=False, tc=False),
-                                 normal_restitution=1.0, tangential_restitution=-1.0,
-                                 friction=None, tc=None)
-        melt.advance(until_collisions=math.ceil(melt_amount * s.n / 2))
+        _melt(state, math.ceil(melt_amount * s.n / 2), melt_engine_for(scene))
         position = state.wrapped_position()
     inertia = s.inertia_factor / 4.0
     velocity = maxwellian(s.n, init.temperature_translational, rng)

@@ -248,6 +248,19 @@ def _open_folder(out_dir: Path) -> SpaceReserve:
         raise RunFailed(f"cannot write into {out_dir}: {FAULT_ERRNOS.get(err.errno, err.strerror)}") from err
 
 
+def refuse_serial_on_device(scene: Scene) -> None:
+    """edmd is serial (one event at a time): on a device it would run on one thread, so it is
+    refused there (docs/performance.md, "Backends"). Call after :func:`init_taichi`.
+
+    Raises:
+        SceneError: engine.kind = 'edmd' while Taichi runs on a device.
+    """
+    arch = running_arch() or "cpu"
+    if scene.engine.kind == "edmd" and arch != "cpu":
+        raise SceneError(f"engine.kind = 'edmd' is serial and runs on the CPU only, not on {arch}: "
+                         f"use --engine stepped (parallel, the same collisions with rule = 'exact') or --arch cpu")
+
+
 def start_run(scene: Scene, out_dir: Path | None, progress: bool = False, overwrite: bool = False,
               stop: "StopRequest | None" = None):
     """The checks, the output folder and the simulation of a run of a checked scene, ready for
@@ -261,6 +274,7 @@ def start_run(scene: Scene, out_dir: Path | None, progress: bool = False, overwr
         else:
             refuse_existing(out_dir)
     init_taichi(scene.engine.arch)
+    refuse_serial_on_device(scene)
     reserve = _open_folder(out_dir) if out_dir is not None else None
     try:
         sim = build_simulation(scene, out_dir, progress=progress)
@@ -286,12 +300,19 @@ def run_scene(scene: Scene, out_dir: Path | None, progress: bool = False, quiet:
 
 
 RESUMABLE_SECTION = "run"
+# keys outside [run] that a resume may change: where the kernels run (a checkpoint holds plain
+# f64/i64 arrays, portable across backends; docs/performance.md, "Backends")
+RESUMABLE_KEYS = ("engine.arch",)
 
 
 def _same_scene(a: Scene, b: Scene) -> bool:
     """The same run: every resolved value but the stop ([run]) and the checkpoint cadence."""
     skip = (RESUMABLE_SECTION, "checkpoint", "name", "description")
     ra, rb = a.resolved(), b.resolved()
+    if isinstance(ra.get("engine"), dict) and isinstance(rb.get("engine"), dict):
+        ra, rb = dict(ra), dict(rb)
+        ra["engine"] = {k: v for k, v in ra["engine"].items() if f"engine.{k}" not in RESUMABLE_KEYS}
+        rb["engine"] = {k: v for k, v in rb["engine"].items() if f"engine.{k}" not in RESUMABLE_KEYS}
     return all(ra[k] == rb[k] for k in ra if k not in skip)
 
 
@@ -308,9 +329,11 @@ def start_resume(out_dir: Path, run_overrides: Sequence[str] = (), progress: boo
     one in the folder's log."""
     out_dir = Path(out_dir)
     for item in run_overrides:
-        section = item.split("=", 1)[0].split(".", 1)[0].strip()
-        if section != RESUMABLE_SECTION:
-            raise SceneError(f"--set {item!r}: granular resume changes only the stop ({RESUMABLE_SECTION}.KEY=VALUE)")
+        key = item.split("=", 1)[0].strip()
+        section = key.split(".", 1)[0]
+        if section != RESUMABLE_SECTION and key not in RESUMABLE_KEYS:
+            raise SceneError(f"--set {item!r}: granular resume changes only the stop ({RESUMABLE_SECTION}.KEY=VALUE) "
+                             f"and {', '.join(RESUMABLE_KEYS)}")
     ck = load_latest(out_dir, __version__, warn=warn)
     log = out_dir / "log.h5"
     if ck is None:
@@ -337,6 +360,7 @@ def start_resume(out_dir: Path, run_overrides: Sequence[str] = (), progress: boo
         if not _same_scene(scene, load_scene_text(toml, name, overrides)):
             raise CheckpointError(f"{ck.path}: its scene is not the one of {log}; it belongs to another run")
     init_taichi(scene.engine.arch)
+    refuse_serial_on_device(scene)
     sim = build_simulation(scene, out_dir, progress=progress, resume=ck)
     if sim.stop_reached():
         sim.close(failed=False)

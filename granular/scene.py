@@ -70,6 +70,9 @@ class Initial:
         None, lo=0.0, hi=1000.0,
         doc="elastic smooth collisions per particle that melt the start lattice "
             "(absent: max(3, 60 phi), see initial.melt_collisions)")
+    melt_engine: str = param("auto", choices=("auto", "edmd", "stepped"),
+                             doc="what melts the lattice: edmd (serial, exact) or stepped (parallel, exact "
+                                 "rule); auto: edmd on the CPU, stepped on a device (initial.melt_engine_for)")
 
 
 @dataclass(frozen=True)

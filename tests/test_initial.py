@@ -52,3 +52,24 @@ def test_same_seed_same_state_bit_for_bit():
     assert np.array_equal(a.position.to_numpy(), b.position.to_numpy())
     assert np.array_equal(a.spin.to_numpy(), b.spin.to_numpy())
     assert not np.array_equal(a.position.to_numpy(), c.position.to_numpy())
+
+
+def test_cpu_melt_is_edmd_and_the_parallel_melt_is_stepped():
+    """On the CPU, initial.melt_engine = auto melts with edmd: the start of every earlier run,
+    bit for bit (the same as melt_engine = edmd); melt_engine = stepped (what a device run does
+    with auto) melts in parallel: no overlap, exact temperatures, another start."""
+    from granular.initial import melt_engine_for
+
+    auto = make_scene(n=256, phi=0.2, seed=2)
+    assert melt_engine_for(auto) == "edmd"
+    a = make_initial_state(auto)
+    b = make_initial_state(make_scene(n=256, phi=0.2, seed=2, overrides=["initial.melt_engine=edmd"]))
+    parallel = make_scene(n=256, phi=0.2, seed=2, overrides=["initial.melt_engine=stepped"])
+    assert melt_engine_for(parallel) == "stepped"
+    c = make_initial_state(parallel)
+    assert np.array_equal(a.position.to_numpy(), b.position.to_numpy())
+    assert np.array_equal(a.velocity.to_numpy(), b.velocity.to_numpy())
+    assert not np.array_equal(a.position.to_numpy(), c.position.to_numpy())
+    assert min_distance(c.wrapped_position(), c.box_length) > 1.0 - 1e-9
+    v = c.velocity.to_numpy()
+    assert np.sum(v * v) / (3 * 256) == pytest.approx(1.0, rel=1e-13)

@@ -100,8 +100,9 @@ CELLS_PER_SPHERE = 2  # the cell list has at most this many cells per sphere (la
 # backends whose kernels take at most 32 (Vulkan on Mesa's llvmpipe; Metal: 31) arrays: there
 # begin_kernel (45) runs as its five parts (docs/performance.md, "Backends")
 BEGIN_PARTS = ("vulkan", "metal")
-# backends where the lists are built by verlet.build_lists_gather (the atomic slots of
-# verlet.build_lists lose pairs on Mesa's llvmpipe; docs/performance.md, "Backends")
+# backends where the lists are built by verlet.build_lists_gather and a round renews candidates
+# one task per (sphere, neighbour): Mesa's llvmpipe loses atomics inside an inner loop of a
+# parallel loop whose SIMD group is not full (docs/performance.md, "Backends")
 GATHER_LISTS = ("vulkan",)
 
 # i32 counters and flags ``lc``
@@ -366,12 +367,48 @@ def join_pending(i, rid, t1, cand_t: f64a, pend_mark: i32a, pend: i32a, row, lc:
 
 
 @ti.func
+def renew(i, m, rid, row, t1, cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a,
+          nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, pend: i32a, lc: i32a, cap, L, tol):
+    """After a round, the new candidate of collided sphere i (m = -1) or of its m-th neighbour
+    (if no other collided sphere claimed it first), and its place on the next pending list;
+    returns the overlaps seen."""
+    viol = 0
+    k = i
+    claimed = True
+    if m >= 0:
+        k = nbr[i * cap + m]
+        claimed = False
+        if col_mark[k] != rid:
+            claimed = ti.atomic_max(touch_mark[k], rid) != rid
+    if claimed:
+        p = cand_p[k]
+        full = m < 0
+        if not full and p != NONE:  # (both sides of an ``and`` are evaluated)
+            full = col_mark[p] == rid
+        bt, bp = cand_t[k], p
+        if full:
+            bt, bp = INF, NONE
+        for mm in range(nn[k]):
+            j = nbr[k * cap + mm]
+            if full or col_mark[j] == rid:
+                t, f = pair_time(k, j, pos, vel, clock, L, tol)
+                viol += f
+                if earlier(t, j, bt, bp):
+                    bt, bp = t, j
+        cand_t[k] = bt
+        cand_p[k] = bp
+        join_pending(k, rid, t1, cand_t, pend_mark, pend, row, lc)
+    return viol
+
+
+@ti.func
 def play_round(pair_i: i32a, pair_j: i32a, pend: i32a, cand_t: f64a, cand_p: i32a, pos: vec3a,
                vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a, last: f64a, nbr: i32a,
                nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, lc: i32a, tot: i64a,
                dstats: i64a, bins: i64a, obs_t: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a,
                ident: i32a, cap, max_rounds, flags,
-               rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template()):
+               rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template(),
+               flat: ti.template()):
     """One round: the selected pairs resolved, each at its own candidate time (disjoint pairs:
     no races); new candidates for the collided spheres (over their whole list) and their
     neighbours (the whole list if their partner collided, else only the collided spheres in
@@ -390,39 +427,27 @@ def play_round(pair_i: i32a, pair_j: i32a, pend: i32a, cand_t: f64a, cand_p: i32
                 rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real)
         col_mark[i] = lc[L_RID]
         col_mark[j] = lc[L_RID]
-    for q in range(2 * lc[L_PAIRS]):
-        rid = lc[L_RID]
-        row = (1 - lc[L_CUR]) * n
-        i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
-        viol = 0
-        for m in range(-1, nn[i]):  # i itself, then its neighbours (one call site: compiles once)
-            k = i
-            claimed = True
-            if m >= 0:
-                k = nbr[i * cap + m]
-                claimed = False
-                if col_mark[k] != rid:
-                    claimed = ti.atomic_max(touch_mark[k], rid) != rid
-            if claimed:
-                p = cand_p[k]
-                full = m < 0
-                if not full and p != NONE:  # (both sides of an ``and`` are evaluated)
-                    full = col_mark[p] == rid
-                bt, bp = cand_t[k], p
-                if full:
-                    bt, bp = INF, NONE
-                for mm in range(nn[k]):
-                    j = nbr[k * cap + mm]
-                    if full or col_mark[j] == rid:
-                        t, f = pair_time(k, j, pos, vel, clock, L, tol)
-                        viol += f
-                        if earlier(t, j, bt, bp):
-                            bt, bp = t, j
-                cand_t[k] = bt
-                cand_p[k] = bp
-                join_pending(k, rid, t1, cand_t, pend_mark, pend, row, lc)
-        if viol > 0:
-            ti.atomic_add(lc[L_VIOL], viol)
+    if ti.static(not flat):
+        for q in range(2 * lc[L_PAIRS]):
+            rid = lc[L_RID]
+            row = (1 - lc[L_CUR]) * n
+            i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+            viol = 0
+            for m in range(-1, nn[i]):  # i itself, then its neighbours (one call site: compiles once)
+                viol += renew(i, m, rid, row, t1, cand_t, cand_p, pos, vel, clock, nbr, nn, col_mark, touch_mark,
+                              pend_mark, pend, lc, cap, L, tol)
+            if viol > 0:
+                ti.atomic_add(lc[L_VIOL], viol)
+    else:  # one task per (collided sphere, neighbour): no atomic inside an inner loop (GATHER_LISTS)
+        for e in range(2 * lc[L_PAIRS] * (cap + 1)):
+            q = e // (cap + 1)
+            m = e % (cap + 1) - 1
+            i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+            if m < nn[i]:
+                viol = renew(i, m, lc[L_RID], (1 - lc[L_CUR]) * n, t1, cand_t, cand_p, pos, vel, clock, nbr, nn,
+                             col_mark, touch_mark, pend_mark, pend, lc, cap, L, tol)
+                if viol > 0:
+                    ti.atomic_add(lc[L_VIOL], viol)
     for q in range(lc[L_GO] * lc[L_PEND]):
         join_pending(pend[lc[L_CUR] * n + q], lc[L_RID], t1, cand_t, pend_mark, pend, (1 - lc[L_CUR]) * n, lc)
     if lc[L_GO]:  # the next list becomes the pending one
@@ -626,7 +651,7 @@ def rounds_body(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f
                 touch_mark: i32a, pend_mark: i32a, pend: i32a, pair_i: i32a, pair_j: i32a, lc: i32a, tot: i64a,
                 dstats: i64a, bins: i64a, obs_t: f64a, par: f64a, chunk: f64a, rec_i: i32a, rec_j: i32a,
                 rec_t: f64a, cap, max_rounds, flags, rough: ti.template(), friction: ti.template(),
-                orientation: ti.template(), real: ti.template(), rounds: ti.template()):
+                orientation: ti.template(), real: ti.template(), rounds: ti.template(), flat: ti.template()):
     """Phases 6-8 of a step: ``rounds`` > 0 unrolls that many rounds, 0 loops until the interval
     is done (serial); then, once no pair is left, the bound after the step and the finish."""
     n = pos.shape[0]
@@ -637,12 +662,12 @@ def rounds_body(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f
         for _ in ti.static(range(rounds)):
             play_round(pair_i, pair_j, pend, cand_t, cand_p, pos, vel, spin, clock, path, quat, last, nbr,
                        nn, col_mark, touch_mark, pend_mark, lc, tot, dstats, bins, obs_t, par, rec_i,
-                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real)
+                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real, flat)
     else:
         while lc[L_GO] == 1:
             play_round(pair_i, pair_j, pend, cand_t, cand_p, pos, vel, spin, clock, path, quat, last, nbr,
                        nn, col_mark, touch_mark, pend_mark, lc, tot, dstats, bins, obs_t, par, rec_i,
-                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real)
+                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real, flat)
     # ---- 7. the bound after the step, with the path flown
     done = 1 if lc[L_STATUS] == DONE else 0
     go_after = done if (mode & M_AFTER) != 0 else 0
@@ -781,21 +806,21 @@ def rounds_kernel(mode: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a
                   rec_i: i32a, rec_j: i32a, rec_t: f64a, cap: ti.i32, max_rounds: ti.i32, flags: ti.i32,
                   rough: ti.template(), friction: ti.template(), orientation: ti.template(),
                   real: ti.template(), parallel: ti.template(),
-                  rounds_per_launch: ti.template()) -> ti.types.vector(4, ti.f64):
+                  rounds_per_launch: ti.template(), flat: ti.template()) -> ti.types.vector(4, ti.f64):
     """Rounds and the end of a step (rounds_body); returns (status, end of the step, collisions
     so far, 1 if this step rebuilt the lists): the one read-back of a launch."""
     if ti.static(parallel):
         rounds_body(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, ident, dstart, nbr, nn,
                     col_mark, touch_mark, pend_mark, pend, pair_i, pair_j, lc, tot, dstats, bins, obs_t, par,
                     chunk, rec_i, rec_j, rec_t, cap, max_rounds, flags, rough, friction, orientation, real,
-                    rounds_per_launch)
+                    rounds_per_launch, flat)
     else:
         ti.loop_config(serialize=True)
         for _ in range(1):
             rounds_body(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, ident, dstart, nbr, nn,
                         col_mark, touch_mark, pend_mark, pend, pair_i, pair_j, lc, tot, dstats, bins, obs_t,
                         par, chunk, rec_i, rec_j, rec_t, cap, max_rounds, flags, rough, friction, orientation,
-                        real, 0)
+                        real, 0, flat)
     return ti.Vector([ti.cast(lc[L_STATUS], ti.f64), par[P_T1], ti.cast(tot[T_COLL], ti.f64),
                       ti.cast(lc[L_REBUILT], ti.f64)])
 
@@ -1030,7 +1055,9 @@ class SteppedEngine(Engine):
     checkpoint_skip = Engine.checkpoint_skip + (
         "cell", "count", "start", "sorted_ids", "sorted_pos", "col_mark", "touch_mark", "pend_mark",
         "pend", "pair_i", "pair_j", "chunk", "ichunk", "bins", "obs_t", "ck", "ck_split", "spare",
-        "tree_t", "tree_id")
+        "tree_t", "tree_id",
+        # how this backend launches a step (a checkpoint goes on on any backend)
+        "parallel", "begin_parts", "gather_lists")
 
     def __init__(self, *args, settings=None, resolution: str | None = None,
                  step_fraction: float | None = None, skin: float | None = None,
@@ -1216,7 +1243,7 @@ class SteppedEngine(Engine):
                   self.touch_mark, self.pend_mark, self.pend, self.pair_i, self.pair_j, self.lc, self.tot,
                   self.dstats, self.bins, self.obs_t, self.par, self.chunk, self.rec_i, self.rec_j, self.rec_t,
                   self.cap, self.max_rounds, self.flags, r.rough, r.friction, self.orientation, self.real,
-                  self.parallel, self.rounds_per_launch if self.parallel else 1]
+                  self.parallel, self.rounds_per_launch if self.parallel else 1, self.gather_lists]
         if self.begin_parts:
             self._begin = self._bind_parts()
         else:
