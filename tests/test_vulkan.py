@@ -1,7 +1,7 @@
 """The stepped engine on Vulkan (marker ``vulkan``; docs/performance.md, "Backends"): the same
 run as the CPU's from the same start (exact rule: the same collisions at a stop, T and R to
-1e-9 relative after 3 collisions per particle; both layouts, the mutual rule, cumulants,
-f32), no overlap by the KD-tree, a Vulkan run's log and snapshots read back like a CPU run's,
+1e-9 relative after 3 collisions per particle; the mutual rule, cumulants, f32; the
+one-serial-task layout is refused there, docs/performance.md "Backends"), no overlap by the KD-tree, a Vulkan run's log and snapshots read back like a CPU run's,
 the parallel melt's structure, and a CPU checkpoint resumed on Vulkan.
 
 Taichi runs one backend a process: the Vulkan side runs in subprocesses
@@ -69,7 +69,6 @@ COMMON = ["engine.kind=stepped", "engine.step_fraction=0.5"]  # long steps: fewe
 # (name, e, beta, overrides, options, rtol of T and R against the CPU)
 JOBS = [
     ("exact", 0.9, 0.0, [], {}, 1e-9),
-    ("exact_serial", 0.9, 0.0, [], dict(parallel=False), 1e-9),
     ("smooth_cumulants", 0.8, -1.0, ["log.cumulants=true"], {}, 1e-9),
     ("mutual", 0.9, 0.0, ["engine.rule=mutual"], {}, 1e-9),
     ("f32", 0.9, 0.0, ["engine.precision=f32"], {}, 1e-5),

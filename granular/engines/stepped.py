@@ -242,10 +242,23 @@ def non_finite(v, w):
 
 
 @ti.func
+def add_to(a: ti.template(), k, x, plain: ti.template()):
+    """a[k] += x, atomically unless ``plain`` (one thread: serial_kernel on GATHER_LISTS, where
+    llvmpipe loses atomics in a one-thread task's loops); returns the old value."""
+    old = a[k]
+    if ti.static(plain):
+        a[k] = old + x
+    else:
+        old = ti.atomic_add(a[k], x)
+    return old
+
+
+@ti.func
 def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
             last: f64a, lc: i32a, tot: i64a, bins: i64a, obs_t: f64a, par: f64a,
             rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a, flags,
-            rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template()):
+            rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template(),
+            plain: ti.template()):
     """Bring i and j to t and apply the collision rule (granular.collision.resolve), with the TC
     model on physical time as in edmd; the changes go into the observation bin of t. A pair
     overlapping at t beyond round-off is a late (out-of-order) collision: counted in
@@ -257,7 +270,7 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
     dr = nearest_image(pos[j] - pos[i], L)
     r2 = dr.dot(dr)
     if r2 - 1.0 < -overlap_tol:
-        ti.atomic_add(lc[L_LATE], 1)
+        add_to(lc, L_LATE, 1, plain)
     nrm = dr / ti.sqrt(r2)
     t_phys = epoch + scale * t
     elastic = False
@@ -286,23 +299,23 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
         x2 = ti.cast(spin[j], ti.f64)
     b = NB * bin_of(t, obs_t, lc[L_NOBS])
     qe, qp = par[P_QE], par[P_QP]
-    ti.atomic_add(bins[b + B_E_TR], fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe))
+    add_to(bins, b + B_E_TR, fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe), plain)
     if ti.static(rough):
         inertia = par[P_INERTIA]
         d_ww = x1.dot(x1) + x2.dot(x2) - w1.dot(w1) - w2.dot(w2)
-        ti.atomic_add(bins[b + B_E_ROT], fixed(0.5 * inertia * d_ww, qe))
+        add_to(bins, b + B_E_ROT, fixed(0.5 * inertia * d_ww, qe), plain)
     dp = (u1 + u2) - (v1 + v2)
-    ti.atomic_add(bins[b + B_PX], fixed(dp[0], qp))
-    ti.atomic_add(bins[b + B_PY], fixed(dp[1], qp))
-    ti.atomic_add(bins[b + B_PZ], fixed(dp[2], qp))
-    ti.atomic_add(bins[b + B_LOSS], fixed(de, qe))
-    ti.atomic_add(bins[b + B_COUNT], ti.cast(1, ti.i64))
+    add_to(bins, b + B_PX, fixed(dp[0], qp), plain)
+    add_to(bins, b + B_PY, fixed(dp[1], qp), plain)
+    add_to(bins, b + B_PZ, fixed(dp[2], qp), plain)
+    add_to(bins, b + B_LOSS, fixed(de, qe), plain)
+    add_to(bins, b + B_COUNT, ti.cast(1, ti.i64), plain)
     bad = non_finite(u1, x1) + non_finite(u2, x2) - non_finite(v1, w1) - non_finite(v2, w2)
     if bad != 0:
-        ti.atomic_add(bins[b + B_BAD], ti.cast(bad, ti.i64))
-    ti.atomic_add(tot[T_COLL], ti.cast(1, ti.i64))
+        add_to(bins, b + B_BAD, ti.cast(bad, ti.i64), plain)
+    add_to(tot, T_COLL, ti.cast(1, ti.i64), plain)
     if (flags & F_RECORD) != 0:
-        slot = ti.atomic_add(tot[T_REC], ti.cast(1, ti.i64))
+        slot = add_to(tot, T_REC, ti.cast(1, ti.i64), plain)
         if slot < rec_i.shape[0]:
             a, c = ident[i], ident[j]  # the state's indices (spheres are sorted in space here)
             rec_i[slot] = ti.min(a, c)
@@ -424,7 +437,7 @@ def play_round(pair_i: i32a, pair_j: i32a, pend: i32a, cand_t: f64a, cand_p: i32
         j = cand_p[i]
         pair_j[q] = j
         collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, bins, obs_t, par,
-                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real)
+                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real, False)
         col_mark[i] = lc[L_RID]
         col_mark[j] = lc[L_RID]
     if ti.static(not flat):
@@ -916,7 +929,7 @@ def serial_kernel(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, l
                   path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, lc: i32a, tot: i64a,
                   bins: i64a, obs_t: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a,
                   cap: ti.i32, flags: ti.i32, rough: ti.template(), friction: ti.template(),
-                  orientation: ti.template(), real: ti.template()) -> ti.i32:
+                  orientation: ti.template(), real: ti.template(), plain: ti.template()) -> ti.i32:
     """The exact repair: an interval replayed as serial event-driven MD on the Verlet lists
     (tournament tree over the candidates); returns 1 if events were left (collapse)."""
     L = par[P_L]
@@ -942,7 +955,7 @@ def serial_kernel(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, l
             break
         j = cand_p[i]
         collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, bins, obs_t, par,
-                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real)
+                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real, plain)
         for s in range(2):
             c = i if s == 0 else j
             predict(c, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
@@ -1088,6 +1101,10 @@ class SteppedEngine(Engine):
         if parallel is None:  # a device always runs the parallel tasks (one serial task is one thread)
             parallel = n >= PARALLEL_MIN_N or (running_arch() or "cpu") != "cpu"
         self.parallel = bool(parallel)
+        arch = running_arch() or "cpu"
+        if not self.parallel and arch in GATHER_LISTS and gather_lists is not False:
+            raise ValueError(f"parallel=False (one serial task) is not for {arch}: llvmpipe loses the atomics "
+                             f"in a one-thread task's loops (docs/performance.md, 'Backends')")
         self.rounds_per_launch = rounds_per_launch
         self.sort_every = sort_every
         self._bind_plain = not bind
@@ -1331,7 +1348,7 @@ class SteppedEngine(Engine):
                              self.pos, self.vel, self.spin, self.clock, self.path, self.quat, self.last,
                              self.nbr, self.nn, self.lc, self.tot, self.bins, self.obs_t, self.par,
                              self.rec_i, self.rec_j, self.rec_t, self.ident, self.cap, self.flags,
-                             r.rough, r.friction, self.orientation, self.real)
+                             r.rough, r.friction, self.orientation, self.real, self.gather_lists)
         self.stats["serial_collisions"] += self._collisions_now() - before
         if left:
             raise CollapseError(f"inelastic collapse at t = {self.time:.6g} in a serial repair")
