@@ -172,8 +172,8 @@ def test_cli_run_on_vulkan_agrees_with_the_cpu_and_reads_back(vulkan, tmp_path):
         assert gpu[key] == pytest.approx(cpu[key], rel=1e-9)
     lg, lc = (read_energy_log(out[a] / "log.h5") for a in ("vulkan", "cpu"))
     assert set(lg) == set(lc)
-    for key in lc:
-        if np.asarray(lc[key]).dtype.kind in "fi":
+    for key in lc:  # the observables (the engine's counters differ by launch layout)
+        if not key.startswith("engine/") and np.asarray(lc[key]).dtype.kind in "fi":
             np.testing.assert_allclose(lg[key], lc[key], rtol=1e-8, atol=1e-12, err_msg=key)
     sg, sc = (read_h5md_snapshots(out[a] / "snapshots.h5md") for a in ("vulkan", "cpu"))
     assert len(sg) == len(sc) >= 3
