@@ -72,6 +72,7 @@ from ..motion import contact_time, turn_quaternion
 from ..state import vec3
 from . import reduce, tournament, verlet
 from .base import CollapseError, Engine
+from ..device import running_arch
 from .launch import bound
 
 i32a = ti.types.ndarray(dtype=ti.i32, ndim=1)
@@ -96,6 +97,13 @@ PARALLEL_MIN_N = 20_000  # below, each kernel of a step is one serial task (docs
 ROUNDS_PER_LAUNCH = 2  # rounds unrolled in one launch of the parallel step
 MAX_OBSERVATIONS = 256  # observation times per advance (the simulation hands at most this many)
 CELLS_PER_SPHERE = 2  # the cell list has at most this many cells per sphere (larger cells if dilute)
+# backends whose kernels take at most 32 (Vulkan on Mesa's llvmpipe; Metal: 31) arrays: there
+# begin_kernel (45) runs as its five parts (docs/performance.md, "Backends")
+BEGIN_PARTS = ("vulkan", "metal")
+# backends where the lists are built by verlet.build_lists_gather and a round renews candidates
+# one task per (sphere, neighbour): Mesa's llvmpipe loses atomics inside an inner loop of a
+# parallel loop whose SIMD group is not full (docs/performance.md, "Backends")
+GATHER_LISTS = ("vulkan",)
 
 # i32 counters and flags ``lc``
 (L_PEND, L_PAIRS, L_NEXT, L_VIOL, L_OVERFLOW, L_ROUNDS, L_LATE, L_GO, L_CUR, L_RID, L_NCELL,
@@ -234,10 +242,23 @@ def non_finite(v, w):
 
 
 @ti.func
+def add_to(a: ti.template(), k, x, plain: ti.template()):
+    """a[k] += x, atomically unless ``plain`` (one thread: serial_kernel on GATHER_LISTS, where
+    llvmpipe loses atomics in a one-thread task's loops); returns the old value."""
+    old = a[k]
+    if ti.static(plain):
+        a[k] = old + x
+    else:
+        old = ti.atomic_add(a[k], x)
+    return old
+
+
+@ti.func
 def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a,
             last: f64a, lc: i32a, tot: i64a, bins: i64a, obs_t: f64a, par: f64a,
             rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a, flags,
-            rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template()):
+            rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template(),
+            plain: ti.template()):
     """Bring i and j to t and apply the collision rule (granular.collision.resolve), with the TC
     model on physical time as in edmd; the changes go into the observation bin of t. A pair
     overlapping at t beyond round-off is a late (out-of-order) collision: counted in
@@ -249,7 +270,7 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
     dr = nearest_image(pos[j] - pos[i], L)
     r2 = dr.dot(dr)
     if r2 - 1.0 < -overlap_tol:
-        ti.atomic_add(lc[L_LATE], 1)
+        add_to(lc, L_LATE, 1, plain)
     nrm = dr / ti.sqrt(r2)
     t_phys = epoch + scale * t
     elastic = False
@@ -278,23 +299,23 @@ def collide(i, j, t, pos: vec3a, vel: vec3a, spin: vec3a, clock: f64a, path: f64
         x2 = ti.cast(spin[j], ti.f64)
     b = NB * bin_of(t, obs_t, lc[L_NOBS])
     qe, qp = par[P_QE], par[P_QP]
-    ti.atomic_add(bins[b + B_E_TR], fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe))
+    add_to(bins, b + B_E_TR, fixed(0.5 * (u1.dot(u1) + u2.dot(u2) - v1.dot(v1) - v2.dot(v2)), qe), plain)
     if ti.static(rough):
         inertia = par[P_INERTIA]
         d_ww = x1.dot(x1) + x2.dot(x2) - w1.dot(w1) - w2.dot(w2)
-        ti.atomic_add(bins[b + B_E_ROT], fixed(0.5 * inertia * d_ww, qe))
+        add_to(bins, b + B_E_ROT, fixed(0.5 * inertia * d_ww, qe), plain)
     dp = (u1 + u2) - (v1 + v2)
-    ti.atomic_add(bins[b + B_PX], fixed(dp[0], qp))
-    ti.atomic_add(bins[b + B_PY], fixed(dp[1], qp))
-    ti.atomic_add(bins[b + B_PZ], fixed(dp[2], qp))
-    ti.atomic_add(bins[b + B_LOSS], fixed(de, qe))
-    ti.atomic_add(bins[b + B_COUNT], ti.cast(1, ti.i64))
+    add_to(bins, b + B_PX, fixed(dp[0], qp), plain)
+    add_to(bins, b + B_PY, fixed(dp[1], qp), plain)
+    add_to(bins, b + B_PZ, fixed(dp[2], qp), plain)
+    add_to(bins, b + B_LOSS, fixed(de, qe), plain)
+    add_to(bins, b + B_COUNT, ti.cast(1, ti.i64), plain)
     bad = non_finite(u1, x1) + non_finite(u2, x2) - non_finite(v1, w1) - non_finite(v2, w2)
     if bad != 0:
-        ti.atomic_add(bins[b + B_BAD], ti.cast(bad, ti.i64))
-    ti.atomic_add(tot[T_COLL], ti.cast(1, ti.i64))
+        add_to(bins, b + B_BAD, ti.cast(bad, ti.i64), plain)
+    add_to(tot, T_COLL, ti.cast(1, ti.i64), plain)
     if (flags & F_RECORD) != 0:
-        slot = ti.atomic_add(tot[T_REC], ti.cast(1, ti.i64))
+        slot = add_to(tot, T_REC, ti.cast(1, ti.i64), plain)
         if slot < rec_i.shape[0]:
             a, c = ident[i], ident[j]  # the state's indices (spheres are sorted in space here)
             rec_i[slot] = ti.min(a, c)
@@ -359,12 +380,48 @@ def join_pending(i, rid, t1, cand_t: f64a, pend_mark: i32a, pend: i32a, row, lc:
 
 
 @ti.func
+def renew(i, m, rid, row, t1, cand_t: f64a, cand_p: i32a, pos: vec3a, vel: vec3a, clock: f64a, nbr: i32a,
+          nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, pend: i32a, lc: i32a, cap, L, tol):
+    """After a round, the new candidate of collided sphere i (m = -1) or of its m-th neighbour
+    (if no other collided sphere claimed it first), and its place on the next pending list;
+    returns the overlaps seen."""
+    viol = 0
+    k = i
+    claimed = True
+    if m >= 0:
+        k = nbr[i * cap + m]
+        claimed = False
+        if col_mark[k] != rid:
+            claimed = ti.atomic_max(touch_mark[k], rid) != rid
+    if claimed:
+        p = cand_p[k]
+        full = m < 0
+        if not full and p != NONE:  # (both sides of an ``and`` are evaluated)
+            full = col_mark[p] == rid
+        bt, bp = cand_t[k], p
+        if full:
+            bt, bp = INF, NONE
+        for mm in range(nn[k]):
+            j = nbr[k * cap + mm]
+            if full or col_mark[j] == rid:
+                t, f = pair_time(k, j, pos, vel, clock, L, tol)
+                viol += f
+                if earlier(t, j, bt, bp):
+                    bt, bp = t, j
+        cand_t[k] = bt
+        cand_p[k] = bp
+        join_pending(k, rid, t1, cand_t, pend_mark, pend, row, lc)
+    return viol
+
+
+@ti.func
 def play_round(pair_i: i32a, pair_j: i32a, pend: i32a, cand_t: f64a, cand_p: i32a, pos: vec3a,
                vel: vec3a, spin: vec3a, clock: f64a, path: f64a, quat: vec4a, last: f64a, nbr: i32a,
                nn: i32a, col_mark: i32a, touch_mark: i32a, pend_mark: i32a, lc: i32a, tot: i64a,
                dstats: i64a, bins: i64a, obs_t: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a,
                ident: i32a, cap, max_rounds, flags,
-               rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template()):
+               rough: ti.template(), friction: ti.template(), orientation: ti.template(), real: ti.template(),
+               flat: ti.template()):
     """One round: the selected pairs resolved, each at its own candidate time (disjoint pairs:
     no races); new candidates for the collided spheres (over their whole list) and their
     neighbours (the whole list if their partner collided, else only the collided spheres in
@@ -380,42 +437,30 @@ def play_round(pair_i: i32a, pair_j: i32a, pend: i32a, cand_t: f64a, cand_p: i32
         j = cand_p[i]
         pair_j[q] = j
         collide(i, j, cand_t[i], pos, vel, spin, clock, path, quat, last, lc, tot, bins, obs_t, par,
-                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real)
+                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real, False)
         col_mark[i] = lc[L_RID]
         col_mark[j] = lc[L_RID]
-    for q in range(2 * lc[L_PAIRS]):
-        rid = lc[L_RID]
-        row = (1 - lc[L_CUR]) * n
-        i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
-        viol = 0
-        for m in range(-1, nn[i]):  # i itself, then its neighbours (one call site: compiles once)
-            k = i
-            claimed = True
-            if m >= 0:
-                k = nbr[i * cap + m]
-                claimed = False
-                if col_mark[k] != rid:
-                    claimed = ti.atomic_max(touch_mark[k], rid) != rid
-            if claimed:
-                p = cand_p[k]
-                full = m < 0
-                if not full and p != NONE:  # (both sides of an ``and`` are evaluated)
-                    full = col_mark[p] == rid
-                bt, bp = cand_t[k], p
-                if full:
-                    bt, bp = INF, NONE
-                for mm in range(nn[k]):
-                    j = nbr[k * cap + mm]
-                    if full or col_mark[j] == rid:
-                        t, f = pair_time(k, j, pos, vel, clock, L, tol)
-                        viol += f
-                        if earlier(t, j, bt, bp):
-                            bt, bp = t, j
-                cand_t[k] = bt
-                cand_p[k] = bp
-                join_pending(k, rid, t1, cand_t, pend_mark, pend, row, lc)
-        if viol > 0:
-            ti.atomic_add(lc[L_VIOL], viol)
+    if ti.static(not flat):
+        for q in range(2 * lc[L_PAIRS]):
+            rid = lc[L_RID]
+            row = (1 - lc[L_CUR]) * n
+            i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+            viol = 0
+            for m in range(-1, nn[i]):  # i itself, then its neighbours (one call site: compiles once)
+                viol += renew(i, m, rid, row, t1, cand_t, cand_p, pos, vel, clock, nbr, nn, col_mark, touch_mark,
+                              pend_mark, pend, lc, cap, L, tol)
+            if viol > 0:
+                ti.atomic_add(lc[L_VIOL], viol)
+    else:  # one task per (collided sphere, neighbour): no atomic inside an inner loop (GATHER_LISTS)
+        for e in range(2 * lc[L_PAIRS] * (cap + 1)):
+            q = e // (cap + 1)
+            m = e % (cap + 1) - 1
+            i = pair_i[q // 2] if q % 2 == 0 else pair_j[q // 2]
+            if m < nn[i]:
+                viol = renew(i, m, lc[L_RID], (1 - lc[L_CUR]) * n, t1, cand_t, cand_p, pos, vel, clock, nbr, nn,
+                             col_mark, touch_mark, pend_mark, pend, lc, cap, L, tol)
+                if viol > 0:
+                    ti.atomic_add(lc[L_VIOL], viol)
     for q in range(lc[L_GO] * lc[L_PEND]):
         join_pending(pend[lc[L_CUR] * n + q], lc[L_RID], t1, cand_t, pend_mark, pend, (1 - lc[L_CUR]) * n, lc)
     if lc[L_GO]:  # the next list becomes the pending one
@@ -446,16 +491,11 @@ def sum_of_top2(chunk: f64a, nch):
 
 
 @ti.func
-def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a,
-               last: f64a, cand_t: f64a, cand_p: i32a, ident: i32a, ref: vec3a, dstart: f64a, cell: i32a,
-               count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a,
-               pend_mark: i32a, pend: i32a, pair_i: i32a, lc: i32a, tot: i64a, dstats: i64a, bins: i64a,
-               par: f64a, gap: f64a, chunk: f64a, ichunk: i32a,
-               ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
-               ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
-               sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a, cap, ncell_max, sort_every, max_rounds,
-               flags, rough: ti.template(), orientation: ti.template(), real: ti.template()):
-    """Phases 1-5 of a step (module docstring), each gated by ``mode`` and the device flags."""
+def begin_lists(mode, t0, t1, pos: vec3a, vel: vec3a, path: f64a, ref: vec3a, dstart: f64a, cell: i32a,
+                count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, lc: i32a, dstats: i64a, par: f64a,
+                chunk: f64a, ichunk: i32a, ncell_max, sort_every, real: ti.template()):
+    """Phases 1-3 of a step up to the spheres' order in cells: what the launch does, the bound,
+    the skin and step length of fresh lists, and the cell list."""
     n = pos.shape[0]
     L = par[P_L]
     nch = reduce.chunks_of(n)
@@ -516,14 +556,36 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
         dstats[S_REBUILDS] += 1
         dstats[S_SORTS] += lc[L_SORT]
         lc[L_REBUILT] = 1
-    # ---- 3. cells, the spatial sort, the lists
+    # ---- 3. cells, the spatial sort (begin_sort), the lists (begin_predict)
     ncell = lc[L_NCELL]
     verlet.bin_spheres(lc[L_REBUILD], pos, ref, dstart, cell, count, L, ncell, real)
     verlet.sort_by_cell(lc[L_REBUILD], pos, cell, count, start, sorted_ids, sorted_pos, ncell, ichunk)
+
+
+@ti.func
+def begin_sort(sorted_ids: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, last: f64a,
+               ident: i32a, ref: vec3a, lc: i32a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a,
+               flags, rough: ti.template(), orientation: ti.template()):
+    """Phase 3's spatial sort, when the lists are rebuilt and a sort is due."""
     sort_spheres(lc[L_REBUILD] * lc[L_SORT], sorted_ids, pos, vel, spin, quat, clock, last, ident, ref,
                  sp_vec, sp_quat, sp_f64, sp_i32, flags, rough, orientation)
-    verlet.build_lists(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell, cap, lc,
-                       L_OVERFLOW, gap)
+
+
+@ti.func
+def begin_predict(pos: vec3a, vel: vec3a, clock: f64a, cand_t: f64a, cand_p: i32a, start: i32a,
+                  sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a, lc: i32a, par: f64a, gap: f64a, cap,
+                  gather: ti.template()):
+    """Phase 3's lists (``gather``: each sphere writes only its own, verlet.build_lists_gather)
+    and phase 4: every candidate over the new lists."""
+    n = pos.shape[0]
+    L = par[P_L]
+    ncell = lc[L_NCELL]
+    if ti.static(gather):
+        verlet.build_lists_gather(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell,
+                                  cap, lc, L_OVERFLOW, gap)
+    else:
+        verlet.build_lists(lc[L_REBUILD], sorted_pos, start, sorted_ids, nbr, nn, L, par[P_CUT2], ncell, cap,
+                           lc, L_OVERFLOW, gap)
     if lc[L_REBUILD]:
         if lc[L_OVERFLOW] > 0:
             lc[L_STATUS] = OVERFLOW
@@ -531,11 +593,26 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
     # ---- 4. every candidate over the new lists
     for i in range(lc[L_REBUILD] * (1 if lc[L_STATUS] != OVERFLOW else 0) * n):
         predict(i, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, par[P_TOL])
-    # ---- 5. the checkpoint, the pending spheres and the first pairs
+
+
+@ti.func
+def begin_checkpoint(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a, last: f64a,
+                     cand_t: f64a, cand_p: i32a, lc: i32a, tot: i64a, bins: i64a,
+                     ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+                     ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
+                     flags, rough: ti.template(), orientation: ti.template()):
+    """Phase 5's checkpoint (when this launch resolves and asks for one)."""
     go_ck = lc[L_GO] if (mode & M_CHECKPOINT) != 0 else 0
     copy_state(go_ck, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, tot, bins,
                ck_pos, ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
                ck_bins, flags, rough, orientation)
+
+
+@ti.func
+def begin_pending(cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, pend_mark: i32a, pend: i32a, pair_i: i32a,
+                  lc: i32a, par: f64a, cap, max_rounds, flags):
+    """Phase 5's pending spheres and the first round's pairs."""
+    n = cand_t.shape[0]
     go_pend = lc[L_GO]  # (0 unless resolving)
     if go_pend:
         lc[L_PEND] = 0
@@ -557,12 +634,37 @@ def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, c
 
 
 @ti.func
+def begin_body(mode, t0, t1, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a,
+               last: f64a, cand_t: f64a, cand_p: i32a, ident: i32a, ref: vec3a, dstart: f64a, cell: i32a,
+               count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a,
+               pend_mark: i32a, pend: i32a, pair_i: i32a, lc: i32a, tot: i64a, dstats: i64a, bins: i64a,
+               par: f64a, gap: f64a, chunk: f64a, ichunk: i32a,
+               ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+               ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a, ck_bins: i64a,
+               sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a, sp_i32: i32a, cap, ncell_max, sort_every, max_rounds,
+               flags, rough: ti.template(), orientation: ti.template(), real: ti.template()):
+    """Phases 1-5 of a step (module docstring), each gated by ``mode`` and the device flags: the
+    five parts in order (one kernel; a backend with few arguments a kernel launches them as
+    five, BEGIN_PARTS)."""
+    begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc, dstats,
+                par, chunk, ichunk, ncell_max, sort_every, real)
+    begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64, sp_i32,
+               flags, rough, orientation)
+    begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap, cap,
+                  False)
+    begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins,
+                     ck_pos, ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                     ck_bins, flags, rough, orientation)
+    begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
+
+
+@ti.func
 def rounds_body(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a, last: f64a,
                 cand_t: f64a, cand_p: i32a, ident: i32a, dstart: f64a, nbr: i32a, nn: i32a, col_mark: i32a,
                 touch_mark: i32a, pend_mark: i32a, pend: i32a, pair_i: i32a, pair_j: i32a, lc: i32a, tot: i64a,
                 dstats: i64a, bins: i64a, obs_t: f64a, par: f64a, chunk: f64a, rec_i: i32a, rec_j: i32a,
                 rec_t: f64a, cap, max_rounds, flags, rough: ti.template(), friction: ti.template(),
-                orientation: ti.template(), real: ti.template(), rounds: ti.template()):
+                orientation: ti.template(), real: ti.template(), rounds: ti.template(), flat: ti.template()):
     """Phases 6-8 of a step: ``rounds`` > 0 unrolls that many rounds, 0 loops until the interval
     is done (serial); then, once no pair is left, the bound after the step and the finish."""
     n = pos.shape[0]
@@ -573,12 +675,12 @@ def rounds_body(mode, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f
         for _ in ti.static(range(rounds)):
             play_round(pair_i, pair_j, pend, cand_t, cand_p, pos, vel, spin, clock, path, quat, last, nbr,
                        nn, col_mark, touch_mark, pend_mark, lc, tot, dstats, bins, obs_t, par, rec_i,
-                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real)
+                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real, flat)
     else:
         while lc[L_GO] == 1:
             play_round(pair_i, pair_j, pend, cand_t, cand_p, pos, vel, spin, clock, path, quat, last, nbr,
                        nn, col_mark, touch_mark, pend_mark, lc, tot, dstats, bins, obs_t, par, rec_i,
-                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real)
+                       rec_j, rec_t, ident, cap, max_rounds, flags, rough, friction, orientation, real, flat)
     # ---- 7. the bound after the step, with the path flown
     done = 1 if lc[L_STATUS] == DONE else 0
     go_after = done if (mode & M_AFTER) != 0 else 0
@@ -631,6 +733,84 @@ def begin_kernel(mode: ti.i32, t0: ti.f64, t1: ti.f64, pos: vec3a, vel: vec3a, s
                        cap, ncell_max, sort_every, max_rounds, flags, rough, orientation, real)
 
 
+# The five parts of begin_kernel as kernels of their own, for a backend that takes fewer
+# arrays a kernel than begin_kernel's 45 (Vulkan, Metal: docs/performance.md, "Backends"); they
+# do what begin_kernel does, in the same order, each gated on the device as it is.
+@ti.kernel
+def begin_lists_kernel(mode: ti.i32, t0: ti.f64, t1: ti.f64, pos: vec3a, vel: vec3a, path: f64a, ref: vec3a,
+                       dstart: f64a, cell: i32a, count: i32a, start: i32a, sorted_ids: i32a, sorted_pos: vec3a,
+                       lc: i32a, dstats: i64a, par: f64a, chunk: f64a, ichunk: i32a, ncell_max: ti.i32,
+                       sort_every: ti.i32, real: ti.template(), parallel: ti.template()):
+    if ti.static(parallel):
+        begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc,
+                    dstats, par, chunk, ichunk, ncell_max, sort_every, real)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_lists(mode, t0, t1, pos, vel, path, ref, dstart, cell, count, start, sorted_ids, sorted_pos, lc,
+                        dstats, par, chunk, ichunk, ncell_max, sort_every, real)
+
+
+@ti.kernel
+def begin_sort_kernel(sorted_ids: i32a, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a,
+                      last: f64a, ident: i32a, ref: vec3a, lc: i32a, sp_vec: vec3a, sp_quat: vec4a, sp_f64: f64a,
+                      sp_i32: i32a, flags: ti.i32, rough: ti.template(), orientation: ti.template(),
+                      parallel: ti.template()):
+    if ti.static(parallel):
+        begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64, sp_i32,
+                   flags, rough, orientation)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_sort(sorted_ids, pos, vel, spin, quat, clock, last, ident, ref, lc, sp_vec, sp_quat, sp_f64,
+                       sp_i32, flags, rough, orientation)
+
+
+@ti.kernel
+def begin_predict_kernel(pos: vec3a, vel: vec3a, clock: f64a, cand_t: f64a, cand_p: i32a, start: i32a,
+                         sorted_ids: i32a, sorted_pos: vec3a, nbr: i32a, nn: i32a, lc: i32a, par: f64a, gap: f64a,
+                         cap: ti.i32, gather: ti.template(), parallel: ti.template()):
+    if ti.static(parallel):
+        begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap, cap,
+                      gather)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_predict(pos, vel, clock, cand_t, cand_p, start, sorted_ids, sorted_pos, nbr, nn, lc, par, gap,
+                          cap, gather)
+
+
+@ti.kernel
+def begin_checkpoint_kernel(mode: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a,
+                            path: f64a, last: f64a, cand_t: f64a, cand_p: i32a, lc: i32a, tot: i64a, bins: i64a,
+                            ck_pos: vec3a, ck_vel: vec3a, ck_spin: vec3a, ck_quat: vec4a, ck_clock: f64a,
+                            ck_path: f64a, ck_last: f64a, ck_cand_t: f64a, ck_cand_p: i32a, ck_tot: i64a,
+                            ck_bins: i64a, flags: ti.i32, rough: ti.template(), orientation: ti.template(),
+                            parallel: ti.template()):
+    if ti.static(parallel):
+        begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins, ck_pos,
+                         ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                         ck_bins, flags, rough, orientation)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_checkpoint(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, lc, tot, bins, ck_pos,
+                             ck_vel, ck_spin, ck_quat, ck_clock, ck_path, ck_last, ck_cand_t, ck_cand_p, ck_tot,
+                             ck_bins, flags, rough, orientation)
+
+
+@ti.kernel
+def begin_pending_kernel(cand_t: f64a, cand_p: i32a, nbr: i32a, nn: i32a, pend_mark: i32a, pend: i32a,
+                         pair_i: i32a, lc: i32a, par: f64a, cap: ti.i32, max_rounds: ti.i32, flags: ti.i32,
+                         parallel: ti.template()):
+    if ti.static(parallel):
+        begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
+    else:
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            begin_pending(cand_t, cand_p, nbr, nn, pend_mark, pend, pair_i, lc, par, cap, max_rounds, flags)
+
+
 @ti.kernel
 def rounds_kernel(mode: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a, clock: f64a, path: f64a,
                   last: f64a, cand_t: f64a, cand_p: i32a, ident: i32a, dstart: f64a, nbr: i32a, nn: i32a,
@@ -639,21 +819,21 @@ def rounds_kernel(mode: ti.i32, pos: vec3a, vel: vec3a, spin: vec3a, quat: vec4a
                   rec_i: i32a, rec_j: i32a, rec_t: f64a, cap: ti.i32, max_rounds: ti.i32, flags: ti.i32,
                   rough: ti.template(), friction: ti.template(), orientation: ti.template(),
                   real: ti.template(), parallel: ti.template(),
-                  rounds_per_launch: ti.template()) -> ti.types.vector(4, ti.f64):
+                  rounds_per_launch: ti.template(), flat: ti.template()) -> ti.types.vector(4, ti.f64):
     """Rounds and the end of a step (rounds_body); returns (status, end of the step, collisions
     so far, 1 if this step rebuilt the lists): the one read-back of a launch."""
     if ti.static(parallel):
         rounds_body(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, ident, dstart, nbr, nn,
                     col_mark, touch_mark, pend_mark, pend, pair_i, pair_j, lc, tot, dstats, bins, obs_t, par,
                     chunk, rec_i, rec_j, rec_t, cap, max_rounds, flags, rough, friction, orientation, real,
-                    rounds_per_launch)
+                    rounds_per_launch, flat)
     else:
         ti.loop_config(serialize=True)
         for _ in range(1):
             rounds_body(mode, pos, vel, spin, quat, clock, path, last, cand_t, cand_p, ident, dstart, nbr, nn,
                         col_mark, touch_mark, pend_mark, pend, pair_i, pair_j, lc, tot, dstats, bins, obs_t,
                         par, chunk, rec_i, rec_j, rec_t, cap, max_rounds, flags, rough, friction, orientation,
-                        real, 0)
+                        real, 0, flat)
     return ti.Vector([ti.cast(lc[L_STATUS], ti.f64), par[P_T1], ti.cast(tot[T_COLL], ti.f64),
                       ti.cast(lc[L_REBUILT], ti.f64)])
 
@@ -749,7 +929,7 @@ def serial_kernel(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, l
                   path: f64a, quat: vec4a, last: f64a, nbr: i32a, nn: i32a, lc: i32a, tot: i64a,
                   bins: i64a, obs_t: f64a, par: f64a, rec_i: i32a, rec_j: i32a, rec_t: f64a, ident: i32a,
                   cap: ti.i32, flags: ti.i32, rough: ti.template(), friction: ti.template(),
-                  orientation: ti.template(), real: ti.template()) -> ti.i32:
+                  orientation: ti.template(), real: ti.template(), plain: ti.template()) -> ti.i32:
     """The exact repair: an interval replayed as serial event-driven MD on the Verlet lists
     (tournament tree over the candidates); returns 1 if events were left (collapse)."""
     L = par[P_L]
@@ -775,7 +955,7 @@ def serial_kernel(t1: ti.f64, max_events: ti.i32, tree_t: f64a, tree_id: i32a, l
             break
         j = cand_p[i]
         collide(i, j, t, pos, vel, spin, clock, path, quat, last, lc, tot, bins, obs_t, par,
-                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real)
+                rec_i, rec_j, rec_t, ident, flags, rough, friction, orientation, real, plain)
         for s in range(2):
             c = i if s == 0 else j
             predict(c, pos, vel, clock, nbr, nn, cand_t, cand_p, cap, L, tol)
@@ -870,8 +1050,10 @@ class SteppedEngine(Engine):
     ``list_steps`` is how many steps the automatic skin lets a list last, ``sort_every`` how
     many list rebuilds pass between spatial sorts (0: never). ``parallel`` (default: N >=
     PARALLEL_MIN_N) runs a step as parallel tasks with ``rounds_per_launch`` rounds per launch,
-    else as one serial task. ``bind=False`` launches kernels by plain calls (a check of the
-    bound launches, module launch).
+    else as one serial task (on a device: always parallel). ``bind=False`` launches kernels by
+    plain calls (a check of the bound launches, module launch). ``begin_parts`` (default: on
+    the backends in BEGIN_PARTS) launches begin_kernel as its five parts, and ``gather_lists``
+    (default: on GATHER_LISTS) builds their lists by verlet.build_lists_gather.
     ``record=True`` keeps every collision (pair, physical time) for tests, see
     :meth:`collision_record`. More than ``max_rounds`` rounds in one step is taken for
     inelastic collapse.
@@ -886,14 +1068,16 @@ class SteppedEngine(Engine):
     checkpoint_skip = Engine.checkpoint_skip + (
         "cell", "count", "start", "sorted_ids", "sorted_pos", "col_mark", "touch_mark", "pend_mark",
         "pend", "pair_i", "pair_j", "chunk", "ichunk", "bins", "obs_t", "ck", "ck_split", "spare",
-        "tree_t", "tree_id")
+        "tree_t", "tree_id",
+        # how this backend launches a step (a checkpoint goes on on any backend)
+        "parallel", "begin_parts", "gather_lists")
 
     def __init__(self, *args, settings=None, resolution: str | None = None,
                  step_fraction: float | None = None, skin: float | None = None,
                  list_steps: float = 1.0, sort_every: int = SORT_EVERY,
                  parallel: bool | None = None, rounds_per_launch: int = ROUNDS_PER_LAUNCH, bind: bool = True,
                  record: bool = False, record_capacity: int = 1_000_000, max_rounds: int = 100_000,
-                 **kwargs):
+                 begin_parts: bool | None = None, gather_lists: bool | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         get = lambda name, default: getattr(settings, name, default) if settings is not None else default
         self.precision = get("precision", "f64")
@@ -914,10 +1098,21 @@ class SteppedEngine(Engine):
 
         st = self.state
         n, L = st.n, st.box_length
-        self.parallel = n >= PARALLEL_MIN_N if parallel is None else bool(parallel)
+        if parallel is None:  # a device always runs the parallel tasks (one serial task is one thread)
+            parallel = n >= PARALLEL_MIN_N or (running_arch() or "cpu") != "cpu"
+        self.parallel = bool(parallel)
+        arch = running_arch() or "cpu"
+        if not self.parallel and arch in GATHER_LISTS and gather_lists is not False:
+            raise ValueError(f"parallel=False (one serial task) is not for {arch}: llvmpipe loses the atomics "
+                             f"in a one-thread task's loops (docs/performance.md, 'Backends')")
         self.rounds_per_launch = rounds_per_launch
         self.sort_every = sort_every
         self._bind_plain = not bind
+        # begin_kernel as five kernels where a kernel takes few arrays (BEGIN_PARTS)
+        arch = running_arch() or "cpu"
+        self.begin_parts = arch in BEGIN_PARTS if begin_parts is None else bool(begin_parts)
+        # lists built without atomic slots where atomics in divergent loops lose updates
+        self.gather_lists = (arch in GATHER_LISTS if gather_lists is None else bool(gather_lists)) and self.begin_parts
         self.phi = n * math.pi / (6 * L ** 3)
         self.max_skin = L / 3.0 - 1.0 - 1e-9  # at least 3 cells of edge 1 + skin
         if self.max_skin <= 0.0:
@@ -1065,17 +1260,47 @@ class SteppedEngine(Engine):
                   self.touch_mark, self.pend_mark, self.pend, self.pair_i, self.pair_j, self.lc, self.tot,
                   self.dstats, self.bins, self.obs_t, self.par, self.chunk, self.rec_i, self.rec_j, self.rec_t,
                   self.cap, self.max_rounds, self.flags, r.rough, r.friction, self.orientation, self.real,
-                  self.parallel, self.rounds_per_launch if self.parallel else 1]
-        self._begin = bound(begin_kernel, begin, plain=self._bind_plain)
+                  self.parallel, self.rounds_per_launch if self.parallel else 1, self.gather_lists]
+        if self.begin_parts:
+            self._begin = self._bind_parts()
+        else:
+            self._begin = [(bound(begin_kernel, begin, plain=self._bind_plain), ("mode", "t0", "t1"))]
         self._rounds = bound(rounds_kernel, rounds, plain=self._bind_plain)
+
+    def _bind_parts(self) -> list:
+        """begin_kernel as its five parts, each a kernel of at most 32 arrays (BEGIN_PARTS), with
+        the names of the scalars each takes at a launch."""
+        r, ck, sp, par = self.rule, self.ck, self.spare, self.parallel
+        plain = self._bind_plain
+        lists = [M_STEP, 0.0, 0.0, self.pos, self.vel, self.path, self.ref, self.dstart, self.cell, self.count,
+                 self.start, self.sorted_ids, self.sorted_pos, self.lc, self.dstats, self.par, self.chunk,
+                 self.ichunk, self.ncell_max, self.sort_every, self.real, par]
+        sort = [self.sorted_ids, self.pos, self.vel, self.spin, self.quat, self.clock, self.last, self.ident,
+                self.ref, self.lc, sp["vec"], sp["quat"], sp["f64"], sp["i32"], self.flags, r.rough,
+                self.orientation, par]
+        predict = [self.pos, self.vel, self.clock, self.cand_t, self.cand_p, self.start, self.sorted_ids,
+                   self.sorted_pos, self.nbr, self.nn, self.lc, self.par, self.gap, self.cap, self.gather_lists,
+                   par]
+        checkpoint = [M_STEP, self.pos, self.vel, self.spin, self.quat, self.clock, self.path, self.last,
+                      self.cand_t, self.cand_p, self.lc, self.tot, self.bins, *self._saved(ck), self.flags,
+                      r.rough, self.orientation, par]
+        pending = [self.cand_t, self.cand_p, self.nbr, self.nn, self.pend_mark, self.pend, self.pair_i, self.lc,
+                   self.par, self.cap, self.max_rounds, self.flags, par]
+        return [(bound(begin_lists_kernel, lists, plain=plain), ("mode", "t0", "t1")),
+                (bound(begin_sort_kernel, sort, plain=plain), ()),
+                (bound(begin_predict_kernel, predict, plain=plain), ()),
+                (bound(begin_checkpoint_kernel, checkpoint, plain=plain), ("mode",)),
+                (bound(begin_pending_kernel, pending, plain=plain), ())]
 
     def _launch(self, mode: int, t1: float) -> tuple[int, float, int, bool]:
         """One step's (or interval's) launches: the start, then rounds until the status is no
         longer GO. Returns (status, end of the step, collisions so far, whether the lists were
         rebuilt)."""
-        self._begin(mode=mode & M_BEGIN, t0=self._now, t1=t1)
+        scalars = dict(mode=mode & M_BEGIN, t0=self._now, t1=t1)
+        for part, names in self._begin:
+            part(**{name: scalars[name] for name in names})
         out = self._rounds(mode=mode & M_END)
-        launches = 2
+        launches = 1 + len(self._begin)
         while int(out[0]) == GO:
             out = self._rounds(mode=mode & M_END)
             launches += 1
@@ -1123,7 +1348,7 @@ class SteppedEngine(Engine):
                              self.pos, self.vel, self.spin, self.clock, self.path, self.quat, self.last,
                              self.nbr, self.nn, self.lc, self.tot, self.bins, self.obs_t, self.par,
                              self.rec_i, self.rec_j, self.rec_t, self.ident, self.cap, self.flags,
-                             r.rough, r.friction, self.orientation, self.real)
+                             r.rough, r.friction, self.orientation, self.real, self.gather_lists)
         self.stats["serial_collisions"] += self._collisions_now() - before
         if left:
             raise CollapseError(f"inelastic collapse at t = {self.time:.6g} in a serial repair")
