@@ -419,6 +419,11 @@ def start_resume(out_dir: Path, run_overrides: Sequence[str] = (), progress: boo
         sim = build_simulation(scene, out_dir, progress=progress, resume=ck, wall_times=wall_times)
     if sim.stop_reached():
         sim.close(failed=False)
+        if not (out_dir / "summary.json").exists():  # killed after its last checkpoint, before its summary
+            _finish(sim, out_dir, quiet=True)
+            if warn is not None:
+                warn(f"{out_dir}: the run had reached its stop; its summary and plot were missing and are "
+                     f"written now from its last checkpoint")
         return None
     sim.reserve = _open_folder(out_dir)
     if stop is not None:

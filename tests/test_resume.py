@@ -217,6 +217,27 @@ def test_resume_changes_only_the_stop_and_uses_the_fallback(references, tmp_path
     assert json.loads((folder / "summary.json").read_text())["collisions_per_particle"] >= 8.0
 
 
+def test_a_run_killed_before_its_summary_gets_it_on_resume(references, tmp_path):
+    """A kill between the final checkpoint and summary.json (the last file a run writes) leaves a
+    run at its stop without a summary: resume writes the summary and the plot from that
+    checkpoint, the same state as the uninterrupted run's, and says so; a second resume finds it
+    complete. (Before, resume called the run complete and it never got its summary.)"""
+    folder = tmp_path / "r"
+    shutil.copytree(references["edmd"], folder)
+    (folder / "summary.json").unlink()
+    (folder / "energy.png").unlink()
+    result = granular("resume", str(folder))
+    assert result.returncode == 0, result.stderr
+    assert "summary and plot were missing" in result.stderr and "Traceback" not in result.stderr
+    got = json.loads((folder / "summary.json").read_text())
+    want = json.loads((references["edmd"] / "summary.json").read_text())
+    for key in ("collisions", "time", "temperature_translational", "temperature_rotational", "ratio"):
+        assert got[key] == want[key], key
+    assert (folder / "energy.png").stat().st_size > 10_000
+    again = granular("resume", str(folder))
+    assert again.returncode == 0 and "complete" in again.stderr and "missing" not in again.stderr
+
+
 def test_no_overwriting_unasked(references, tmp_path):
     folder = tmp_path / "twice"
     shutil.copytree(references["edmd"], folder)
