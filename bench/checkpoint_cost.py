@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from granular import __version__  # noqa: E402
 from granular.checkpoint import load_latest  # noqa: E402
 from granular.machine import describe  # noqa: E402
-from granular.run import build_simulation, init_taichi  # noqa: E402
+from granular.build import build_simulation  # noqa: E402
+from granular.device import init_taichi
 from granular.scene import load_scene_text, scene_text  # noqa: E402
 
 

@@ -1,11 +1,11 @@
 """The cost of one white-noise kick in edmd (synchronise, kick kernel, parallel re-prediction)
 against the cost of a collision, interleaved in one process: python bench/kick_cost.py N REPEATS."""
-import sys, time, math
+import sys, time
 import numpy as np
 from granular.device import init_taichi
 init_taichi("cpu")
 from granular.scene import load_scene_text, scene_text
-from granular.run import build_simulation
+from granular.build import build_simulation
 from granular.forcing import stream
 from granular import theory
 n = int(sys.argv[1])

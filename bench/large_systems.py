@@ -10,7 +10,7 @@ T(0) = R(0) = 1, the `granular bench` gas) made and equilibrated with edmd (not 
 repeat after repeat, interleaved:
 
 * bare: `engine.advance` over the repeat's collisions, on an engine warmed up first;
-* run, default log: `Simulation.run` of a Simulation built by `run.build_simulation` (as
+* run, default log: `Simulation.run` of a Simulation built by `build.build_simulation` (as
   `granular run` builds it: default energy log, the checkpoint at the end) from a copy of the
   same start, timed as a whole;
 * run, sparse log: the same with `log.points_per_decade=1, log.every_collisions_per_particle=100`.

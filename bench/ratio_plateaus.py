@@ -16,7 +16,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from granular.run import build_simulation, init_taichi  # noqa: E402
+from granular.build import build_simulation  # noqa: E402
+
+from granular.device import init_taichi
 from granular.scene import load_scene  # noqa: E402
 from granular.observers.base import Observer  # noqa: E402
 from granular.triggers import EveryCollisions  # noqa: E402

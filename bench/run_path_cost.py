@@ -30,7 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from granular.bench import (SPARSE_LOG, TimedRun, build_engine, equilibrate, fresh_state, gas,  # noqa: E402
                              run_scene_for)
 from granular.initial import make_initial_state  # noqa: E402
-from granular.run import build_simulation, init_taichi  # noqa: E402
+from granular.build import build_simulation  # noqa: E402
+from granular.device import init_taichi
 
 
 def path_seconds(template, scene, engine: str, collisions: int, folder: Path, overrides=()) -> tuple[float, float]:

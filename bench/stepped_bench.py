@@ -58,7 +58,8 @@ def cached_state(scene, cache: Path):
 def worker(args) -> dict:
     """One timed run (in its own process)."""
     import granular.initial
-    from granular.run import build_simulation, init_taichi
+    from granular.build import build_simulation
+    from granular.device import init_taichi
 
     init_taichi("cpu")
     scene = scene_for(args.n, args.phi, args.cpp, args.engine, args.log)

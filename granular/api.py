@@ -100,7 +100,8 @@ def make_simulation(scene: str | Path | Scene | None = None, out: str | Path | N
     ``engine.arch``. A folder that holds a run's outputs is refused
     (:class:`~granular.outputs.OutputsExist`) unless ``overwrite``, which removes them first."""
     from .outputs import clear_outputs, refuse_existing
-    from .run import build_simulation, init_taichi
+    from .build import build_simulation
+    from .device import init_taichi
 
     scene = load_scene(scene, overrides)
     out_dir = None if out is None else Path(out)

@@ -5,7 +5,7 @@ Sections (``--only`` picks some):
 * ``throughput`` -- collisions per second of both engines, and particle-steps per second of
   ``stepped``, against N at one packing fraction and against phi at one N, each two ways: the
   bare engine (``engine.advance``) and the path of ``granular run`` (the Simulation that
-  ``run.build_simulation`` makes, with the scene's default energy log, timed over
+  ``build.build_simulation`` makes, with the scene's default energy log, timed over
   ``Simulation.run`` as a whole: observations, log writes and the final synchronisation
   included), so any cost of the path shows as the ratio of the two. The gas is elastic and
   rough (``e = 1, beta = 1``: spins on, energy conserved), so it stays homogeneous and
@@ -313,7 +313,7 @@ def time_run_path(template, scene: Scene, kind: str, collisions: int, scratch: P
     """One repeat through the path of ``granular run``: a Simulation made by the same builder
     (engine ``kind``, the energy log into ``scratch``) from a copy of ``template``, timed over
     ``Simulation.run``. Returns (wall seconds, engine seconds, collisions, steps)."""
-    from .run import build_simulation
+    from .build import build_simulation
 
     sim = build_simulation(run_scene_for(scene, kind, collisions, overrides), scratch,
                            state=fresh_state(template))
@@ -684,7 +684,7 @@ def markdown(data: dict) -> str:
         lines += ["## Throughput", "", f"Gas: {data['throughput'].get('gas', '')}. `stepped`: rule exact, "
                   "step 0.15 mean free times, automatic skin. Particle-steps = steps x N. *bare*: "
                   "`engine.advance` over the collisions of a repeat; *granular run*: the path a user runs "
-                  "(`Simulation.run` from `run.build_simulation`, default energy log, timed as a whole), "
+                  "(`Simulation.run` from `build.build_simulation`, default energy log, timed as a whole), "
                   "from the same start; *run / bare*: the median over repeats of the paired ratio.", ""]
         runs = {(m["engine"], m["n"], m["packing_fraction"], m["settings"]["grid"]): m
                 for m in ms if m.get("path") == "run"}

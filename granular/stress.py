@@ -239,7 +239,7 @@ class Outcome:
 
 def _against_f64(case: Case, n: int, r: dict) -> tuple[bool, str]:
     """The f32 run's T and R/T against the same scene run in f64 (stepped, same start)."""
-    from .run import build_simulation, summary_of
+    from .build import build_simulation, summary_of
 
     twin = build_simulation(case.scene(n, engine=F64_TWIN), out_dir=None)
     twin.run()
@@ -254,7 +254,7 @@ def _against_f64(case: Case, n: int, r: dict) -> tuple[bool, str]:
 def run_case(case: Case, n: int) -> Outcome:
     """Run one case and check the invariants and its own condition."""
     from .engines import CollapseError
-    from .run import build_simulation, summary_of
+    from .build import build_simulation, summary_of
 
     scene = case.scene(n)
     n = scene.system.n

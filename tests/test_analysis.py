@@ -292,7 +292,8 @@ def test_no_analysis_means_no_analysis_code(tmp_path):
     code = f"""
 import sys
 from pathlib import Path
-from granular.run import build_simulation, init_taichi
+from granular.build import build_simulation
+from granular.device import init_taichi
 from granular.scene import load_scene_text, scene_text
 init_taichi("cpu")
 scene = load_scene_text(scene_text(500, 0.1, 0.9, 0.0), "plain")

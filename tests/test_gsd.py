@@ -11,7 +11,7 @@ from granular.engines import make_engine
 from granular.initial import make_initial_state
 from granular.observers.base import Observer
 from granular.observers.gsd_snapshots import GSDSnapshots
-from granular.run import snapshot_trigger
+from granular.build import snapshot_trigger
 from granular.simulation import Simulation
 from granular.triggers import EveryCollisions
 

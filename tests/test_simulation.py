@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granular.observers.base import Observer
-from granular.run import build_simulation, log_trigger
+from granular.build import build_simulation, log_trigger
 
 from conftest import make_scene
 
@@ -121,7 +121,7 @@ def test_where_the_theory_does_not_cover_a_scene_the_summary_and_the_plot_say_so
     from granular.api import simulate
     from granular.observers.energy_log import read_energy_log
     from granular.plots import energy_figure
-    from granular.run import print_summary
+    from granular.build import print_summary
 
     from conftest import make_scene
 

@@ -17,7 +17,7 @@ from typing import Any
 
 from ..schema import nearest_hint
 
-# The numeric fields of summary.json (granular.run.summary_of) that [plot] y may name, besides
+# The numeric fields of summary.json (granular.build.summary_of) that [plot] y may name, besides
 # the engine's counters ("counters.<name>", which depend on the engine).
 SUMMARY_NUMBERS = (
     "n", "packing_fraction", "seed", "time", "collisions", "collisions_per_particle", "wall_seconds",

@@ -14,7 +14,7 @@ from ..analysis.structure_factor import shell_mean
 from ..lattice import lattice_cells
 from ..plots import plt
 from ..scene import scene_text
-from .ensemble import by_group, incomplete_note, mean_error, stack
+from .ensemble import by_group, incomplete_note
 from .jobs import Job
 
 PY_BAND = (5.0, 10.0)          # the first peak and beyond, where the comparison is made

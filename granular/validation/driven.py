@@ -62,7 +62,7 @@ def run_sampled(text: str, every_collisions: float | None = None, every_time: fl
                 name: str = "driven") -> tuple[dict[str, np.ndarray], object]:
     """Run a scene's TOML (Taichi initialised) with a :class:`Samples` observer every so many
     collisions per particle or every so much time; returns (samples, the simulation)."""
-    from ..run import build_simulation
+    from ..build import build_simulation
     from ..scene import load_scene_text
 
     scene = load_scene_text(text, name)

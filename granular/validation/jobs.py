@@ -121,7 +121,8 @@ def run_job(job: Job) -> dict:
     it recorded until then.
     """
     from ..engines import CollapseError
-    from ..run import build_simulation, init_taichi, summary_of
+    from ..build import build_simulation, summary_of
+    from ..device import init_taichi
     from ..scene import load_scene_text
 
     init_taichi("cpu")
