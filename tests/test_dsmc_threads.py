@@ -1,4 +1,4 @@
-"""The DSMC engine's cells spread over the CPU threads (docs/backends-dsmc.md, two cores)."""
+"""The DSMC engine's cells spread over the CPU threads (docs/performance.md, "dsmc on Vulkan and on two cores")."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""The DSMC engine on Vulkan against the CPU (docs/backends-dsmc.md).
+"""The DSMC engine on Vulkan against the CPU (docs/performance.md, "dsmc on Vulkan and on two cores").
 
 Taichi runs one backend a process, so the Vulkan runs are subprocesses. Where no Vulkan device
 is found the tests skip, saying how to get Mesa's software device. The CPU tests at the end run

@@ -55,7 +55,7 @@ WINDOW = 4.0        # collisions per particle between two dealings (measured: 4 
 SPEED_MARGIN = 1.0 + 2.0 ** -20  # s_i = |v_i| rounded up into f32, with room for round-off
 MERGE_COLLISIONS = 1024  # about this many collisions before a collision stop are played in time order
 REFRESH_TESTS = 2   # a cell's majorant is computed afresh every REFRESH_TESTS G tests
-DEVICE_WORK = 16384  # on a device, loop turns a cell plays in one launch (docs/backends-dsmc.md)
+DEVICE_WORK = 16384  # on a device, loop turns a cell plays in one launch (docs/performance.md, "dsmc on Vulkan and on two cores")
 DEVICE_SPREAD = 64  # on a device, threads a cell (one workgroup: its loops share no SIMD vector)
 CPU_SPREAD = 512    # on the CPU, loop iterations a cell: one task of Taichi's thread pool (cell_block_dim)
 SHEAR_FLIGHT = 1.0  # under shear, the largest |a| L of a window: F <= 1.62 (docs/shear.md; measured: half the tests of no cap)
