@@ -11,7 +11,7 @@ the same start, timed over ``Simulation.run`` as a whole. Prints one JSON line p
 the machine and the load. This is the figure to set beside another program's rate (for
 example Smallenburg's EDMD on the same elastic smooth gas, timed from its fifth collision per
 particle on). With ``--smallenburg`` each repeat is followed at once by a run of that program
-(``SCRIPT`` is ``shared/peers/smallenburg_rate.py``, ``SOURCE`` a checkout of FSmallenburg/EDMD) on
+(``SCRIPT`` the script that builds and times Smallenburg's C EDMD, ``SOURCE`` a checkout of FSmallenburg/EDMD) on
 the same N and phi, and the line gives its rate and the ratio of the two (a pair, back to back).
 """
 

@@ -73,7 +73,7 @@ def test_bad_arguments_exit_2_with_one_line():
         assert result.stderr.strip().splitlines() == [result.stderr.strip()] and message in result.stderr
 
 
-def test_the_full_grid_spans_the_issue_and_quick_is_smaller():
+def test_the_full_grid_spans_the_goals_and_quick_is_smaller():
     """N from 1e3 to 1e6 and phi from 0.05 to 0.45, for both engines."""
     points = throughput_points(FULL)
     for kind in ("edmd", "stepped"):

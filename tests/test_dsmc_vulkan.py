@@ -95,7 +95,7 @@ def test_dsmc_on_vulkan_is_the_cpu_run_to_round_off():
 @pytest.mark.vulkan
 def test_granular_run_dsmc_on_vulkan(tmp_path):
     """`granular run --engine dsmc --arch vulkan` ends with status 0, its summary says vulkan, and
-    T and R are the CPU run's to 1e-6 relative (the issue's bound; measured 1e-15)."""
+    T and R are the CPU run's to 1e-6 relative (the bound asked for; measured 1e-15)."""
     if not vulkan_found():
         pytest.skip(NO_VULKAN)
     scene = tmp_path / "small.toml"
