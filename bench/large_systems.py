@@ -58,7 +58,8 @@ def huge_page_policy() -> str:
 # --------------------------------------------------------------------------- one point
 def worker(n: int, kind: str, phi: float, per_particle: float, least: int, repeats: int, scratch: Path) -> dict:
     """Time one (N, engine) point; returns its row."""
-    from granular.bench import SPARSE_LOG, build_engine, equilibrate, fresh_state, gas, time_run_path
+    from granular.engines import make_engine
+    from granular.bench import SPARSE_LOG, equilibrate, fresh_state, gas, time_run_path
     from granular.initial import make_initial_state
     from granular.run import init_taichi
 
@@ -70,7 +71,7 @@ def worker(n: int, kind: str, phi: float, per_particle: float, least: int, repea
     start = equilibrate(scene, template)
     setup_seconds = time.perf_counter() - t0
     work = max(least, round(per_particle * n / 2))
-    eng = build_engine(kind, fresh_state(template), scene)
+    eng = make_engine(kind, fresh_state(template), scene)
     memory = eng.memory_bytes()
     eng.advance(until_collisions=eng.collisions + max(1, work // 10))  # warm-up
     rates: dict[str, list[float]] = {v: [] for v in VARIANTS}

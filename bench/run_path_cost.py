@@ -27,7 +27,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from granular.bench import (SPARSE_LOG, TimedRun, build_engine, equilibrate, fresh_state, gas,  # noqa: E402
+from granular.engines import make_engine  # noqa: E402
+from granular.bench import (SPARSE_LOG, TimedRun, equilibrate, fresh_state, gas,  # noqa: E402
                              run_scene_for)
 from granular.initial import make_initial_state  # noqa: E402
 from granular.build import build_simulation  # noqa: E402
@@ -63,7 +64,7 @@ def main() -> None:
         equilibrate(scene, template)
     scratch = Path(tempfile.mkdtemp(prefix="granular-cost-"))
     try:
-        run = TimedRun(scene, build_engine(args.engine, fresh_state(template), scene))
+        run = TimedRun(scene, make_engine(args.engine, fresh_state(template), scene))
         run.advance(args.n)
         path_seconds(template, scene, args.engine, args.n, scratch / "warm")
         for k in range(args.repeats):

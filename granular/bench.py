@@ -50,6 +50,7 @@ import numpy as np
 from ._version import __version__
 from .machine import facts
 from .scene import Scene, load_scene_text, scene_text
+from .engines import make_engine
 from .simulation import Simulation
 
 SECTIONS = ("throughput", "features")
@@ -194,7 +195,6 @@ def equilibrate(scene: Scene, state, tolerance: float = 0.05, window: float = 2.
     rate starts tens of times above Enskog's, and a rate measured there would be of a
     rattling lattice, not of the fluid. Not timed. Returns the rate / Enskog reached."""
     from . import theory
-    from .engines import make_engine
 
     eng = make_engine("edmd", state, scene)
     n, phi = state.n, scene.system.packing_fraction
@@ -206,25 +206,6 @@ def equilibrate(scene: Scene, state, tolerance: float = 0.05, window: float = 2.
         if abs(ratio - 1.0) < tolerance or eng.collisions_per_particle >= most:
             return {"collision_rate_over_enskog": ratio, "collisions_per_particle": eng.collisions_per_particle,
                     "equilibrated": abs(ratio - 1.0) < tolerance}
-
-
-def build_engine(kind: str, state, scene: Scene, rough: bool | None = None):
-    """The engine a scene asks for; ``rough=True`` compiles the spin code in regardless."""
-    from .collision import RuleFlags
-    from .engines import make_engine
-
-    if rough is None:
-        return make_engine(kind, state, scene)
-    c = scene.collision
-    common = dict(state=state, normal_restitution=c.normal_restitution,
-                  tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
-                  rescale_factor=scene.engine.rescale_factor,
-                  rule=RuleFlags(rough=rough, friction=c.friction is not None, tc=c.tc is not None))
-    if kind == "edmd":
-        from .engines.edmd import EventDrivenEngine
-        return EventDrivenEngine(**common)
-    from .engines.stepped import SteppedEngine
-    return SteppedEngine(**common, settings=scene.engine)
 
 
 class TimedRun(Simulation):
@@ -357,7 +338,7 @@ def run_throughput(plan: Plan, report: "Report") -> None:
                 gc.collect()
                 template, key = make_initial_state(scene), (n, phi)
                 start = equilibrate(scene, template)
-            eng = build_engine(kind, fresh_state(template), scene)
+            eng = make_engine(kind, fresh_state(template), scene)
             amount = work(plan, kind, n)
             settings = {"grid": grid, "collisions_per_repeat": amount, "start": start}
             if kind == "stepped":
@@ -489,7 +470,7 @@ def run_features(plan: Plan, report: "Report") -> None:
                     for f, variant, what, scene, options in variants:
                         if f != feature:
                             continue
-                        eng = build_engine(kind, fresh_state(template), scene, rough=options.get("rough"))
+                        eng = make_engine(kind, fresh_state(template), scene, rough=options.get("rough"))
                         obs = observers_for(scene, options, scratch, f"{feature}_{variant}_{kind}")
                         m = Measurement("features", kind, scene.system.n, scene.system.packing_fraction,
                                         label=what, feature=feature, variant=variant,

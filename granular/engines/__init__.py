@@ -10,10 +10,23 @@ from .base import CollapseError, Engine
 __all__ = ["Engine", "CollapseError", "make_engine", "ENGINE_KINDS"]
 
 
-def make_engine(kind: str, state: State, scene, **options) -> Engine:
-    """Build the engine a scene names (imports only that engine's kernels)."""
+def make_engine(kind: str, state: State, scene, *, rough: bool | None = None, **options) -> Engine:
+    """Build an engine for a scene's gas, the one constructor of every engine (imports only that
+    engine's kernels).
+
+    Args:
+        kind: ``edmd``, ``stepped`` or ``dsmc`` (a scene's ``engine.kind``, or another).
+        state: the particles it advances.
+        scene: the checked scene whose collision rule, engine settings and log it takes.
+        rough: compile the spin code in (True) or out (False) whatever the scene's beta says;
+            None: as the scene says (a benchmark times the idle spin code with True).
+        **options: the engine's own keyword arguments (its tuning knobs).
+
+    Returns:
+        The engine, at the state's time.
+    """
     c = scene.collision
-    rule = RuleFlags(rough=c.rough, friction=c.friction is not None, tc=c.tc is not None)
+    rule = RuleFlags(rough=c.rough if rough is None else rough, friction=c.friction is not None, tc=c.tc is not None)
     common = dict(state=state, rule=rule, normal_restitution=c.normal_restitution,
                   tangential_restitution=c.tangential_restitution, friction=c.friction, tc=c.tc,
                   rescale_factor=scene.engine.rescale_factor, observe_cumulants=scene.log.cumulants)
