@@ -49,6 +49,7 @@ import numpy as np
 
 from ._version import __version__
 from .machine import facts
+from .outputs import write_safely, write_text_safely
 from .scene import Scene, load_scene_text, scene_text
 from .engines import make_engine
 from .simulation import Simulation
@@ -570,10 +571,10 @@ def throughput_figure(measurements: list[dict], mc: dict, path: Path) -> None:
             ax.legend(fontsize=8)
     fig.suptitle(f"granular bench: elastic rough gas (e = 1, beta = 1); {mc['cpu']}, "
                  f"{mc['cores_usable']} cores, Taichi {mc['taichi']} {mc['arch']}, {mc['precision']}", fontsize=9)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        write_safely(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    finally:
+        plt.close(fig)
 
 
 # --------------------------------------------------------------------------- the report
@@ -615,19 +616,13 @@ class Report:
             self.data["status"] = "complete"
             self.data["machine"]["load_average_at_end"] = list(os.getloadavg())
         self.out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(self.out / "bench.json", json.dumps(self.data, indent=1, default=float) + "\n")
-        _atomic_write(self.out / "bench.md", markdown(self.data))
+        write_text_safely(self.out / "bench.json", json.dumps(self.data, indent=1, default=float) + "\n")
+        write_text_safely(self.out / "bench.md", markdown(self.data))
         done = len(self.data["throughput"]["measurements"]) if "throughput" in self.data else 0
         if done and done != self._plotted:  # redraw only when there is something new (a second or more)
             self._plotted = done
             throughput_figure(self.data["throughput"]["measurements"], self.data["machine"],
                               self.out / "throughput.png")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _m(x: float) -> str:

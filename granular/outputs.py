@@ -75,20 +75,36 @@ def clear_outputs(folder: Path) -> None:
             path.unlink()
 
 
-def write_text_safely(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all."""
+def write_safely(path: Path, write) -> None:
+    """Make ``path`` whole or not at all: ``write`` fills a temporary file beside it, which is
+    flushed to disk and renamed over ``path`` (then the folder is flushed too).
+
+    Args:
+        path: the file to make.
+        write: a function of one argument, the temporary file's path, that writes the content
+            there (``lambda p: frame.to_csv(p)``, ``lambda p: fig.savefig(p, format="png")``).
+    """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name("." + path.name + ".tmp")
     try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
+        write(tmp)
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     fsync_folder(path.parent)
+
+
+def write_text_safely(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (:func:`write_safely`).
+
+    Args:
+        path: the file to make.
+        text: its content.
+    """
+    write_safely(path, lambda tmp: Path(tmp).write_text(text))
 
 
 class SpaceReserve:

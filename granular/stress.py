@@ -30,6 +30,7 @@ import numpy as np
 
 from . import theory
 from .observers.base import Observer
+from .outputs import write_text_safely
 from .scene import Scene, load_scene_text, scene_text
 from .triggers import EveryCollisions
 
@@ -325,8 +326,8 @@ def run_stress(out: Path, quick: bool = False, names: list[str] | None = None, n
         line = f"{'PASS' if o.passed else 'FAIL'}  {o.name:22s} {o.text}"
         print(line, flush=True)
         lines.append(f"- **{'PASS' if o.passed else 'FAIL'}** `{o.name}`: {o.text}")
-    (out / "stress.md").write_text("\n".join(lines) + "\n")
-    (out / "stress.json").write_text(json.dumps([o.__dict__ for o in outcomes], indent=2, default=float) + "\n")
+    write_text_safely(out / "stress.md", "\n".join(lines) + "\n")
+    write_text_safely(out / "stress.json", json.dumps([o.__dict__ for o in outcomes], indent=2, default=float) + "\n")
     passed = sum(o.passed for o in outcomes)
     print(f"stress: {passed} passed, {len(outcomes) - passed} failed")
     return outcomes

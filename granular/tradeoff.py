@@ -55,6 +55,7 @@ import numpy as np
 from . import theory
 from ._version import __version__
 from .machine import describe
+from .outputs import write_text_safely
 from .runner import Cluster, Runner
 
 
@@ -363,7 +364,7 @@ def write_report(out: Path, study: dict) -> None:
              study["task_note"], ""]
     if a is None:
         lines.append("No analysis yet (no finished edmd run).")
-        (out / "tradeoff.md").write_text("\n".join(lines) + "\n")
+        write_text_safely(out / "tradeoff.md", "\n".join(lines) + "\n")
         return
     lines += ["Errors (mean ± standard deviation over seeds) against the edmd ensemble mean on the grid "
               f"s = 0, {task['chunk']}, ..., {a['grid'][-1]:g} collisions per particle: rms of T/<T> - 1 "
@@ -422,7 +423,7 @@ def write_report(out: Path, study: dict) -> None:
             lines.append("")
             lines.append("edmd is faster than every acceptable stepped setting here, so `edmd` stays the default "
                          "engine on this kind of machine; the row above is the default *of* the stepped engine.")
-    (out / "tradeoff.md").write_text("\n".join(lines) + "\n")
+    write_text_safely(out / "tradeoff.md", "\n".join(lines) + "\n")
 
 
 def write_figure(out: Path, study: dict) -> None:
@@ -544,7 +545,7 @@ def run_tradeoff(out: Path, quick: bool = False, cluster: Cluster | None = None,
             study["runs"].append(result)
             study["analysis"] = analyse(task, settings, study["runs"])
             study["elapsed_seconds"] = time.perf_counter() - start
-            (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
+            write_text_safely(out / "tradeoff.json", json.dumps(study, indent=1, default=float) + "\n")
             write_report(out, study)  # the figure only at the end
             print(f"  {result['setting']:22s} seed {result['seed']}: {result['wall_seconds']:7.2f} s, "
                   f"{result['collisions']} collisions, s_stop {result['s_stop']:.3f}, "
@@ -555,7 +556,7 @@ def run_tradeoff(out: Path, quick: bool = False, cluster: Cluster | None = None,
         for outcome in runner.run(run_one, [(task, st, seed) for st, seed in jobs]):
             record(outcome.result())
     study["elapsed_seconds"] = time.perf_counter() - start
-    (out / "tradeoff.json").write_text(json.dumps(study, indent=1, default=float) + "\n")
+    write_text_safely(out / "tradeoff.json", json.dumps(study, indent=1, default=float) + "\n")
     write_report(out, study)
     write_figure(out, study)
     rec = study["analysis"]["recommendation"] if study["analysis"] else None

@@ -12,23 +12,13 @@ import numpy as np  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:
-    """The figure as a PNG written whole or not at all (temp file, fsync, rename)."""
-    import io
-    import os
+    """Save ``fig`` as a PNG whole or not at all (:func:`granular.outputs.write_safely`) and close it."""
+    from ..outputs import write_safely
 
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "wb") as f:
-            f.write(buffer.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        write_safely(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -10,11 +10,11 @@ Columns: the grid keys as the sweep file names them, then every scalar of the po
 from __future__ import annotations
 
 import math
-import os
 import textwrap
 from pathlib import Path
 from typing import Any
 
+from ..outputs import write_safely
 from ..schema import nearest_hint
 
 # The numeric fields of summary.json (granular.build.summary_of) that [plot] y may name, besides
@@ -71,9 +71,7 @@ def write_tables(out: Path, table: list[dict]) -> None:
     frame = pd.DataFrame(table)
     for name, write in (("results.csv", lambda p: frame.to_csv(p, index=False)),
                         ("results.parquet", lambda p: frame.to_parquet(p, index=False))):
-        tmp = out / f".{name}.tmp"
-        write(tmp)
-        os.replace(tmp, out / name)
+        write_safely(out / name, write)
 
 
 def read_table(path: Path):

@@ -19,6 +19,7 @@ from typing import Callable
 
 from .._version import __version__
 from ..machine import describe
+from ..outputs import write_text_safely
 from ..runner import Cluster, ClusterError, Runner
 from . import clustering, driven, engines, figures, non_gaussian, rates, ratio, shear
 from .jobs import Job, run_job
@@ -75,9 +76,7 @@ def write_report(out: Path, chosen: list[Section], planned: dict[str, list[Job]]
         done = "" if len(mine) == len(keys) else f" ({len(mine)} of {len(keys)} runs)"
         glance.append(f"- **{section.name}**{done}: {headline}")
     parts += glance + [""] + sections
-    tmp = out / "validation.md.tmp"
-    tmp.write_text("\n".join(parts) + "\n")
-    tmp.replace(out / "validation.md")
+    write_text_safely(out / "validation.md", "\n".join(parts) + "\n")
 
 
 def run_validation(out: Path, quick: bool = False, cluster: Cluster | None = None,
