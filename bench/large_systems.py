@@ -59,7 +59,7 @@ def huge_page_policy() -> str:
 def worker(n: int, kind: str, phi: float, per_particle: float, least: int, repeats: int, scratch: Path) -> dict:
     """Time one (N, engine) point; returns its row."""
     from granular.engines import make_engine
-    from granular.bench import SPARSE_LOG, equilibrate, fresh_state, gas, time_run_path
+    from granular.studies.bench import SPARSE_LOG, equilibrate, fresh_state, gas, time_run_path
     from granular.initial import make_initial_state
     from granular.run import init_taichi
 

@@ -1,10 +1,10 @@
 """What the runner (Dask) costs against the process pool that `granular validate` used before.
 
-The same short validation runs (granular.validation.jobs.run_job) go, in one process,
+The same short validation runs (granular.studies.validation.jobs.run_job) go, in one process,
 alternately through
 
 - ``pool``:   a ProcessPoolExecutor of spawned processes, as validate had it;
-- ``runner``: granular.runner.Runner on a LocalCluster of process workers (Dask);
+- ``runner``: granular.studies.runner.Runner on a LocalCluster of process workers (Dask);
 
 each measured cold (start the workers, run everything, close; the per-process Taichi start and
 kernel compile included, as a user meets it), interleaved A/B, ``--repeats`` times. Then, on warm
@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 
-from granular.validation.jobs import run_job
+from granular.studies.validation.jobs import run_job
 
 
 def nothing(i: int) -> int:
@@ -36,7 +36,7 @@ def nothing(i: int) -> int:
 
 def jobs(runs: int, n: int) -> list:
     from granular.scene import scene_text
-    from granular.validation.jobs import Job
+    from granular.studies.validation.jobs import Job
 
     toml = scene_text(n, 0.1, 0.9, 0.0, until="until_collisions_per_particle = 10.0")
     return [Job("bench", "overhead", seed, toml, (f"system.seed={seed}",), every_collisions=1.0)
@@ -74,7 +74,7 @@ class Dask:
     def __init__(self, workers: int, warm=None):
         from functools import partial
 
-        from granular.runner import Cluster, Runner
+        from granular.studies.runner import Cluster, Runner
 
         self.runner = Runner(Cluster(workers=workers),
                              warm_up=None if warm is None else partial(warm_up, warm)).__enter__()

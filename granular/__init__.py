@@ -21,7 +21,7 @@ from .api import (RunResult, load_scene, make_simulation, read_log, read_snapsho
 from .scene import Scene, SceneError  # noqa: E402
 
 SUBMODULES = ("api", "checkpoint", "collision", "engines", "initial", "observers", "outputs", "render", "run",
-              "scene", "schema", "simulation", "state", "theory", "triggers", "validation")
+              "scene", "schema", "simulation", "state", "theory", "triggers", "studies", "device", "build", "analysis", "forcing")
 
 __all__ = ["__version__", "RunResult", "Scene", "SceneError", "load_scene", "make_simulation", "read_log",
            "read_snapshots", "resume", "scenes", "simulate", *SUBMODULES]

@@ -18,7 +18,7 @@ from pathlib import Path
 from ._version import __version__
 from .render import rerender
 from .scene import ENGINE_KINDS
-from .sweep import run as sweep
+from .studies.sweep import run as sweep
 
 
 # what `granular --help` says (plain text for a terminal; the module docstring is for the docs)
@@ -200,7 +200,7 @@ def _add_stress(sub) -> None:
 
 
 def _stress(args) -> int:
-    from .stress import cases, run_stress
+    from .studies.stress import cases, run_stress
 
     known = [c.name for c in cases(args.quick)]
     unknown = [c for c in (args.cases or []) if c not in known]
@@ -226,7 +226,7 @@ def _at_least_one(option: str, value: int | None) -> bool:
 
 
 def _add_validate(sub) -> None:
-    from .validation.report import SECTION_NAMES
+    from .studies.validation.report import SECTION_NAMES
 
     p = sub.add_parser("validate", help="the kinetic theory against the exact dynamics (report with plots)",
                        description="Reproduce the paper's figures and check the theory (initial rates, R/T on a "
@@ -235,7 +235,7 @@ def _add_validate(sub) -> None:
                                    "validation.md and PNGs.")
     p.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
     p.add_argument("--out", type=Path, default=Path("renders") / "validation", help="report folder")
-    from .runner import add_cluster_arguments
+    from .studies.runner import add_cluster_arguments
 
     add_cluster_arguments(p)
     p.add_argument("--section", dest="sections", action="append", choices=SECTION_NAMES,
@@ -245,7 +245,7 @@ def _add_validate(sub) -> None:
 
 def _cluster(args):
     """The cluster the command line names, or None after saying on stderr what is wrong."""
-    from .runner import ClusterError, cluster_from_arguments
+    from .studies.runner import ClusterError, cluster_from_arguments
 
     try:
         return cluster_from_arguments(args)
@@ -255,7 +255,7 @@ def _cluster(args):
 
 
 def _validate(args) -> int:
-    from .validation.report import run_validation
+    from .studies.validation.report import run_validation
 
     cluster = _cluster(args)
     if cluster is None:
@@ -272,7 +272,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--only", dest="sections", nargs="+", metavar="SECTION",
                    help="run only these sections: throughput, features, tradeoff (run time against error, "
                         "written to OUT/tradeoff/)")
-    from .runner import add_cluster_arguments
+    from .studies.runner import add_cluster_arguments
 
     add_cluster_arguments(p, "tradeoff study's runs")
     p.add_argument("--repeats", type=int, help="timed repeats per measurement (default 5 edmd / 3 stepped, "
@@ -280,8 +280,8 @@ def _add_bench(sub) -> None:
 
 
 def _bench(args) -> int:
-    from .bench import SECTIONS
-    from .runner import ClusterError
+    from .studies.bench import SECTIONS
+    from .studies.runner import ClusterError
 
     known = SECTIONS + ("tradeoff",)
     unknown = [s for s in (args.sections or []) if s not in known]
@@ -299,11 +299,11 @@ def _bench(args) -> int:
     try:
         timed = [s for s in chosen if s in SECTIONS]
         if timed:
-            from .bench import run_bench
+            from .studies.bench import run_bench
 
             run_bench(args.out, quick=args.quick, sections=timed, repeats=args.repeats)
         if "tradeoff" in chosen:
-            from .tradeoff import run_tradeoff
+            from .studies.tradeoff import run_tradeoff
 
             run_tradeoff(args.out / "tradeoff", quick=args.quick, cluster=cluster)
     except ClusterError as err:

@@ -173,7 +173,7 @@ class PoolMismatch(RuntimeError):
 
 def start_taichi(arch: str, threads: int | None) -> str:
     """Start Taichi in this thread on ``arch`` with a CPU pool of ``threads`` (a Dask worker's
-    set-up; see granular/taichi_worker.py).
+    set-up; see granular/studies/taichi_worker.py).
 
     Args:
         arch: as for :func:`init_taichi`.

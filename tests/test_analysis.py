@@ -347,7 +347,7 @@ def test_onset_fit_and_growth_rate():
     """The validation's onset fit gives back the theory's L_c from the theory's rates, and the
     growth-rate fit the slope of an exponential in its linear window."""
     from granular.analysis.instability import critical_length, shear_rate
-    from granular.validation.clustering import fit_onset, growth_rate
+    from granular.studies.validation.clustering import fit_onset, growth_rate
 
     Lc = critical_length(0.9, 0.0, 0.4, 0.1)
     assert Lc == pytest.approx(17.2, abs=0.1)  # docs/model.md quotes L_c ~ 17 here

@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from granular.bench import FULL, QUICK, SECTIONS, Plan, run_bench, throughput_points
+from granular.studies.bench import FULL, QUICK, SECTIONS, Plan, run_bench, throughput_points
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -101,7 +101,7 @@ def test_the_reported_rates_and_ratios_are_those_of_the_repeats(tmp_path, monkey
     import numpy as np
     from matplotlib.container import ErrorbarContainer
 
-    from granular.bench import Measurement, markdown, paired_ratio, throughput_figure
+    from granular.studies.bench import Measurement, markdown, paired_ratio, throughput_figure
 
     rng = np.random.default_rng(11)
     repeats = 5

@@ -16,7 +16,7 @@ from granular import theory
 from granular.engines import kicks
 from granular.forcing import stream
 from granular.scene import SceneError, load_scene_text
-from granular.validation.driven import (driven_scene_text, run_sampled, steady, steady_theory,
+from granular.studies.validation.driven import (driven_scene_text, run_sampled, steady, steady_theory,
                                         strength_for)
 
 from conftest import scene_text

@@ -17,7 +17,7 @@ import pytest
 from granular import theory
 from granular.engines import make_engine
 from granular.initial import make_initial_state
-from granular.validation.rates import RATE_EVERY, RATE_SPAN, _initial_slope
+from granular.studies.validation.rates import RATE_EVERY, RATE_SPAN, _initial_slope
 
 from conftest import make_scene
 from significance import check_mean

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from granular.stress import MEASURED_PLATEAUS, cases, plateau_noise, relaxation_rate, run_stress
+from granular.studies.stress import MEASURED_PLATEAUS, cases, plateau_noise, relaxation_rate, run_stress
 
 QUICK = [c.name for c in cases(quick=True)]
 

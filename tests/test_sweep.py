@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 
 from granular.cli import main
-from granular.sweep.spec import load_sweep
-from granular.sweep.table import SUMMARY_NUMBERS, flatten
+from granular.studies.sweep.spec import load_sweep
+from granular.studies.sweep.table import SUMMARY_NUMBERS, flatten
 
 from conftest import scene_text
 
@@ -278,7 +278,7 @@ def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
 
 
 def test_point_ids_are_stable_and_readable():
-    from granular.sweep.spec import point_id
+    from granular.studies.sweep.spec import point_id
 
     assert point_id({"collision.normal_restitution": 0.7, "system.seed": 1}) == "normal_restitution=0.7,seed=1"
     assert point_id({"log.every_collisions_per_particle": 1.0, "snapshots.every_collisions_per_particle": 2.0}) \
@@ -302,7 +302,7 @@ def _drawn(monkeypatch, out: Path, sweep, table: list[dict]) -> list:
     import matplotlib.figure
     from matplotlib.container import ErrorbarContainer
 
-    from granular.sweep.table import write_plot
+    from granular.studies.sweep.table import write_plot
 
     caught, save = [], matplotlib.figure.Figure.savefig
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
@@ -338,7 +338,7 @@ def test_the_plot_draws_the_mean_and_standard_error_over_seeds(tmp_path, monkeyp
     every plotted point is the numpy mean of its seeds and every error bar their standard
     error (to 1e-12), every reference line the mean of the reference; one seed left out of
     a mean moves it by a standard error or more, and fails."""
-    from granular.sweep.table import rows
+    from granular.studies.sweep.table import rows
 
     (tmp_path / "tiny.toml").write_text(scene_text(n=300, phi=0.1, e=0.8, beta=0.0))
     (tmp_path / "sweep.toml").write_text('scene = "tiny.toml"\n[grid]\n"collision.normal_restitution" = [0.5, 0.7, 0.9]\n'

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from granular.runner import Cluster
-from granular.tradeoff import Setting, pareto, run_tradeoff
+from granular.studies.runner import Cluster
+from granular.studies.tradeoff import Setting, pareto, run_tradeoff
 
 
 def test_tiny_tradeoff_writes_its_report(tmp_path):
@@ -69,7 +69,7 @@ def test_the_study_points_are_those_of_the_runs(tmp_path, monkeypatch):
     from dataclasses import asdict
     from matplotlib.container import ErrorbarContainer
 
-    from granular.tradeoff import Task, analyse, write_figure
+    from granular.studies.tradeoff import Task, analyse, write_figure
 
     rng = np.random.default_rng(4)
     settings = [Setting("edmd"), Setting("stepped", "exact", 1.0), Setting("stepped", "mutual", 2.0)]

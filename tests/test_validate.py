@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from granular.cumulants import CUMULANT_NAMES
-from granular.validation import driven, engines, figures, non_gaussian, rates, ratio, shear
-from granular.validation.jobs import homogeneity, run_job
-from granular.validation.report import SECTIONS, write_report
+from granular.studies.validation import driven, engines, figures, non_gaussian, rates, ratio, shear
+from granular.studies.validation.jobs import homogeneity, run_job
+from granular.studies.validation.report import SECTIONS, write_report
 
 
 def test_homogeneity_index_is_one_for_a_uniform_gas_and_large_for_a_cluster():

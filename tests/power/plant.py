@@ -350,7 +350,7 @@ def _all_but_last_seed(mean_error):
 
 
 def plant_sweep_plot_mean() -> None:
-    import granular.sweep.table as table
+    import granular.studies.sweep.table as table
 
     true = table.seed_mean_error
 
@@ -365,19 +365,19 @@ def plant_validation_mean() -> None:
     import importlib
     import pkgutil
 
-    import granular.validation as validation
-    import granular.validation.ensemble as ensemble
+    import granular.studies.validation as validation
+    import granular.studies.validation.ensemble as ensemble
 
     planted = _all_but_last_seed(ensemble.mean_error)
     ensemble.mean_error = planted
     for info in pkgutil.iter_modules(validation.__path__):
-        module = importlib.import_module(f"granular.validation.{info.name}")
+        module = importlib.import_module(f"granular.studies.validation.{info.name}")
         if getattr(module, "mean_error", None) is not None and module is not ensemble:
             module.mean_error = planted
 
 
 def plant_bench_paired_ratio() -> None:
-    import granular.bench as bench
+    import granular.studies.bench as bench
 
     true = bench.paired_ratio
 
@@ -389,7 +389,7 @@ def plant_bench_paired_ratio() -> None:
 
 
 def plant_tradeoff_mean() -> None:
-    import granular.tradeoff as tradeoff
+    import granular.studies.tradeoff as tradeoff
 
     true = tradeoff._spread
 
@@ -407,7 +407,7 @@ def plant_tradeoff_mean() -> None:
 def plant_stress_plateau() -> None:
     """stress._plateau_check with its R/T averaged over the settled readings but the last: its
     source rewritten and compiled into the stress module."""
-    import granular.stress as stress
+    import granular.studies.stress as stress
 
     source = inspect.getsource(stress._plateau_check)
     test = "settled = s >= settle_efolds / rate"

@@ -14,8 +14,8 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from ..outputs import write_safely
-from ..schema import nearest_hint
+from ...outputs import write_safely
+from ...schema import nearest_hint
 
 # The numeric fields of summary.json (granular.build.summary_of) that [plot] y may name, besides
 # the engine's counters ("counters.<name>", which depend on the engine).

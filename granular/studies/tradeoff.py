@@ -30,7 +30,7 @@ same three numbers are also given *paired*, against the edmd run of the same see
 overlap (largest over all chunk ends, in diameters) come from the stepped engine's counters.
 
 Wall time is the engine's ``advance`` calls only (kernels are compiled before, in a warm-up
-per worker). Runs go through the runner (:mod:`granular.runner`: Dask workers, Taichi initialised
+per worker). Runs go through the runner (:mod:`granular.studies.runner`: Dask workers, Taichi initialised
 and every kernel compiled once in each);
 ``OUT/tradeoff.json`` and ``OUT/tradeoff.md`` are rewritten after every finished run, so a study
 cut short keeps what it has. Outputs: ``tradeoff.json``, ``tradeoff.md`` (the table and the recommended default),
@@ -52,10 +52,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import theory
-from ._version import __version__
-from .machine import describe
-from .outputs import write_text_safely
+from .. import theory
+from .._version import __version__
+from ..machine import describe
+from ..outputs import write_text_safely
 from .runner import Cluster, Runner
 
 
@@ -98,14 +98,14 @@ class Task:
     max_collisions_per_particle: float = 2000.0  # a run that has not cooled by then stops
 
     def scene_toml(self, setting: Setting, seed: int) -> str:
-        from .scene import scene_text
+        from ..scene import scene_text
 
         return scene_text(self.n, self.packing_fraction, self.normal_restitution, self.tangential_restitution,
                           k=self.inertia_factor, seed=seed,
                           until=f"until_temperature_ratio = {self.temperature_ratio}") + setting.engine_toml()
 
     def scene(self, setting: Setting, seed: int):
-        from .scene import load_scene_text
+        from ..scene import load_scene_text
 
         return load_scene_text(self.scene_toml(setting, seed), f"tradeoff_{seed}")
 
@@ -132,9 +132,9 @@ def settings_for(quick: bool) -> list[Setting]:
 
 def _warm_up(task: Task) -> None:
     """Initialise Taichi and compile every kernel a run will use, so no run times a compile."""
-    from .engines import make_engine
-    from .initial import make_initial_state
-    from .run import init_taichi
+    from ..engines import make_engine
+    from ..initial import make_initial_state
+    from ..run import init_taichi
 
     init_taichi("cpu")
     small = replace(task, n=300, temperature_ratio=0.5)
@@ -149,8 +149,8 @@ def _warm_up(task: Task) -> None:
 
 def run_one(task: Task, setting: Setting, seed: int) -> dict:
     """Run one setting on one seed: the T(s), R(s) record, wall time and counters."""
-    from .engines import make_engine
-    from .initial import make_initial_state
+    from ..engines import make_engine
+    from ..initial import make_initial_state
 
     scene = task.scene(setting, seed)
     n = scene.system.n

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..scene import Scene, SceneError, find_scene, load_scene_text
-from ..schema import nearest_hint, param, parse_section
+from ...scene import Scene, SceneError, find_scene, load_scene_text
+from ...schema import nearest_hint, param, parse_section
 from .table import plottable
 
 TOP_LEVEL_KEYS = ("scene", "description", "set", "grid", "plot")

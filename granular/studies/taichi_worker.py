@@ -2,7 +2,7 @@
 
 Taichi's LLVM context must be used from the thread that made it, so every worker gets a
 one-thread executor named ``taichi`` and every run is annotated to go there (see
-:mod:`granular.runner`). Kept apart from the runner so that commands which never start a
+:mod:`granular.studies.runner`). Kept apart from the runner so that commands which never start a
 cluster do not import ``distributed``.
 """
 
@@ -13,7 +13,7 @@ from typing import Callable
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from .device import start_taichi
+from ..device import start_taichi
 
 TAICHI_EXECUTOR = "taichi"
 # Dask's statistical profiler walks the running thread's stack every 10 ms; with one Taichi

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..outputs import write_text_safely
+from ...outputs import write_text_safely
 from ..runner import Cluster, ClusterError, Runner, add_cluster_arguments, cluster_from_arguments
 from .spec import Sweep, SweepError, load_sweep
 from .table import rows, write_plot, write_tables
@@ -57,11 +57,11 @@ def run_point(scene_toml: str, scene_name: str, overrides: tuple[str, ...], run_
     way goes on from its last checkpoint, as ``granular resume`` does (from t = 0 if it had none).
     ``point.json`` records the scene and every attempt (host, process, start, from where).
     """
-    from ..checkpoint import CheckpointError
-    from ..engines import CollapseError
-    from ..outputs import clear_outputs, run_outputs
-    from ..run import RunFailed, latest_checkpoint_note, resume_run, run_scene
-    from ..scene import load_scene_text
+    from ...checkpoint import CheckpointError
+    from ...engines import CollapseError
+    from ...outputs import clear_outputs, run_outputs
+    from ...run import RunFailed, latest_checkpoint_note, resume_run, run_scene
+    from ...scene import load_scene_text
 
     folder = Path(run_dir)
     done = read_summary(folder)
@@ -240,7 +240,7 @@ def add_arguments(parser) -> None:
 
 
 def command(args) -> int:
-    from ..run import RENDERS
+    from ...run import RENDERS
 
     try:
         cluster = cluster_from_arguments(args)

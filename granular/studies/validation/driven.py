@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import cumulants, theory
-from ..observers.base import Observer
-from ..triggers import EveryCollisions, EveryTime
+from ... import cumulants, theory
+from ...observers.base import Observer
+from ...triggers import EveryCollisions, EveryTime
 
 SAMPLED = ("time", "collisions_per_particle", "temperature_translational", "temperature_rotational",
            "cumulant_a20", "cumulant_a02", "cumulant_a11", "spin_velocity_alignment")
@@ -29,7 +29,7 @@ def driven_scene_text(kind: str, n: int, normal_restitution: float, tangential_r
                       seed: int = 1, inertia_factor: float = 0.4, interval: float | None = None,
                       spins: bool = False) -> str:
     """The TOML of a driven run (no melt: a dilute start is its own melt in a few collisions)."""
-    from ..scene import scene_text
+    from ...scene import scene_text
 
     forcing = f"[forcing]\nstrength = {strength!r}\nspins = {'true' if spins else 'false'}\n"
     if interval is not None:
@@ -62,8 +62,8 @@ def run_sampled(text: str, every_collisions: float | None = None, every_time: fl
                 name: str = "driven") -> tuple[dict[str, np.ndarray], object]:
     """Run a scene's TOML (Taichi initialised) with a :class:`Samples` observer every so many
     collisions per particle or every so much time; returns (samples, the simulation)."""
-    from ..build import build_simulation
-    from ..scene import load_scene_text
+    from ...build import build_simulation
+    from ...scene import load_scene_text
 
     scene = load_scene_text(text, name)
     sim = build_simulation(scene, None)
@@ -255,7 +255,7 @@ def measured_crossing(t: np.ndarray, hot: np.ndarray, cold: np.ndarray, half_wid
 
 def mpemba_report(results: list[dict], planned: int, out) -> tuple[str, str]:
     """Markdown of the Mpemba section (writes mpemba.png) and its headline."""
-    from ..plots import plt
+    from ...plots import plt
     from .ensemble import by_group, incomplete_note
 
     mft = theory.mean_free_time(PHI, 1.0)

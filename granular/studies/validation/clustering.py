@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.instability import critical_length, shear_rate
-from ..analysis.percus_yevick import percus_yevick, verlet_weis
-from ..analysis.structure_factor import shell_mean
-from ..lattice import lattice_cells
-from ..plots import plt
-from ..scene import scene_text
+from ...analysis.instability import critical_length, shear_rate
+from ...analysis.percus_yevick import percus_yevick, verlet_weis
+from ...analysis.structure_factor import shell_mean
+from ...lattice import lattice_cells
+from ...plots import plt
+from ...scene import scene_text
 from .ensemble import by_group, incomplete_note
 from .jobs import Job
 
@@ -138,7 +138,7 @@ def _onset_report(groups: dict, out: Path) -> tuple[list[str], list[str]]:
              "of granular.analysis.instability (rough cooling rate, smooth Garzo-Dufty shear viscosity: "
              "docs/clustering.md). Measured: the growth rate per collision per particle of the transverse "
              "mode's energy |j_perp(k_min)|^2 / (2 N T) (its slope in ln over the linear regime, "
-             "granular.validation.clustering.growth_rate); theory: 2 (zeta / 2 - nu k_min^2) / omega_E. "
+             "granular.studies.validation.clustering.growth_rate); theory: 2 (zeta / 2 - nu k_min^2) / omega_E. "
              "Below the onset the mode holds its stationary thermal level (slope about 0), so the theory's "
              "negative rate there is not what is measured: it would need a planted shear wave (not done). "
              "L_c measured: the zero of a line rate = a - b k_min^2 fitted to the boxes that grow.", "",

@@ -10,7 +10,7 @@ simulation, never a pool: Dask's worker processes are daemonic) and yields an
 - this process itself, for a local cluster of one worker.
 
 Taichi runs on one thread of its own in every worker (Taichi's LLVM context must be used from
-the thread that made it): the :class:`~granular.taichi_worker.TaichiWorker` plugin adds a one-thread executor,
+the thread that made it): the :class:`~granular.studies.taichi_worker.TaichiWorker` plugin adds a one-thread executor,
 ``taichi``, sets ``TI_CPU_MAX_NUM_THREADS`` (Taichi's own thread pool, ``--threads-per-worker``)
 and initialises Taichi there once, before the worker takes a task; every call is annotated to
 run on that executor. Calls are submitted with ``pure=False`` and retried on an exception; a call
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from .device import start_taichi
+from ..device import start_taichi
 
 PLUGIN_NAME = "granular-taichi"
 RETRIES = 2                     # a call that raises is tried this many more times

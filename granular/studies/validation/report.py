@@ -1,4 +1,4 @@
-"""Run the validation jobs through the runner (:mod:`granular.runner`) and write the report as
+"""Run the validation jobs through the runner (:mod:`granular.studies.runner`) and write the report as
 results arrive.
 
 Every finished run is appended to ``OUT/runs.jsonl`` at once, and the report
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .._version import __version__
-from ..machine import describe
-from ..outputs import write_text_safely
+from ..._version import __version__
+from ...machine import describe
+from ...outputs import write_text_safely
 from ..runner import Cluster, ClusterError, Runner
 from . import clustering, driven, engines, figures, non_gaussian, rates, ratio, shear
 from .jobs import Job, run_job

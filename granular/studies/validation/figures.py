@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import theory
-from ..plots import plt
-from ..scene import find_scene, load_scene
+from ... import theory
+from ...plots import plt
+from ...scene import find_scene, load_scene
 from .ensemble import by_group, homogeneous, incomplete_note, mean_error, onset, pm, stack
 from .jobs import Job
 
@@ -51,7 +51,7 @@ def jobs(quick: bool) -> list[Job]:
 
 
 def _scene_of(run: dict):
-    from ..scene import load_scene_text
+    from ...scene import load_scene_text
 
     job = run["job"]
     return load_scene_text(job["scene_toml"], job["group"], list(job["overrides"]))
@@ -155,7 +155,7 @@ def report(results: list[dict], planned: int, out: Path) -> tuple[str, str]:
               "Points: ensemble mean over seeds with standard errors; lines: the two-temperature theory "
               "(Carnahan-Starling g(a), Maxwellian closure) from the same T(0), R(0).", "",
               "Homogeneity over each run (largest value met; limits: density index 2, flow index 2, "
-              "see `granular/validation/jobs.py`):", "",
+              "see `granular/studies/validation/jobs.py`):", "",
               "| scene | seeds | N | phi | density index | flow index | verdict |", "|---|---|---|---|---|---|---|",
               *homog_rows, "",
               "The t^-2 law: a fit of log T against log tau over the last 1.5 decades of each run (one fit "

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import theory
-from ..cumulants import sonine_b
-from ..plots import plt
-from ..scene import find_scene, load_scene_text
+from ... import theory
+from ...cumulants import sonine_b
+from ...plots import plt
+from ...scene import find_scene, load_scene_text
 from .ensemble import by_group, incomplete_note, mean_error, pm, stack
 from .jobs import Job
 

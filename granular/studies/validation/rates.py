@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import theory
-from ..plots import plt
-from ..scene import scene_text
+from ... import theory
+from ...plots import plt
+from ...scene import scene_text
 from .ensemble import by_group, incomplete_note, mean_error, pm, stack
 from .jobs import Job
 
