@@ -1,5 +1,5 @@
-"""Sphinx configuration: MyST Markdown pages, the API from the docstrings (autodoc), and the
-scene reference generated from the schema at build time (_ext/scene_reference.py).
+"""Sphinx configuration: MyST Markdown pages and the API from the docstrings (autodoc); the scene
+reference is committed text, generated from the schema by _ext/scene_reference.py.
 
 Build: ``pip install -e '.[docs]' && python -m sphinx -W -b html docs docs/_build/html``.
 """
@@ -17,7 +17,9 @@ project = "granular"
 author = "the granular authors"
 release = version = __version__
 
-extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.mathjax", "scene_reference"]
+extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.mathjax"]
+napoleon_google_docstring = True  # the Args: / Returns: sections of the docstrings
+napoleon_numpy_docstring = False
 source_suffix = {".md": "markdown"}
 myst_enable_extensions = ["dollarmath"]
 myst_heading_anchors = 3

@@ -41,6 +41,30 @@ def test_every_page_is_built(built):
         assert page.stem == "index" or f'href="{page.stem}.html"' in index, page.name
 
 
+LOCAL_MATHJAX = Path("/usr/share/javascript/mathjax/MathJax.js")
+
+
+@pytest.mark.skipif(not LOCAL_MATHJAX.is_file(), reason="no MathJax installed here (Debian: apt-get install "
+                                                         "libjs-mathjax), so the build would point at a CDN")
+def test_the_maths_renders_offline(built):
+    """With a MathJax on the machine (.ci/run installs Debian's), the pages load it from the
+    build's own _static/, not from a CDN: the maths renders without a network."""
+    page = (built / "model.html").read_text()
+    assert (built / "_static" / "MathJax.js").is_file()
+    assert "_static/MathJax.js" in page and "cdn.jsdelivr.net" not in page and "https://" not in \
+        re.search(r'<script[^>]*MathJax[^>]*>', page).group(0)
+
+
+def test_the_committed_scene_reference_is_what_the_schema_gives():
+    """docs/scenes.md holds the generated reference (readable without building); it must be what
+    the code gives now (`python docs/_ext/scene_reference.py` writes it again)."""
+    sys.path.insert(0, str(DOCS / "_ext"))
+    from scene_reference import PAGE, page_with_reference
+
+    text = PAGE.read_text()
+    assert text == page_with_reference(text), "docs/scenes.md is stale: run python docs/_ext/scene_reference.py"
+
+
 def test_scene_reference_is_every_key_of_the_schema(built):
     text = (built / "scenes.html").read_text()
     for key, cls in {**SECTIONS, **OPTIONAL_SECTIONS}.items():
@@ -84,9 +108,27 @@ def test_tutorial_examples_run(tmp_path, monkeypatch, capsys):
         {p.name for p in (tmp_path / "tutorial-run").iterdir()}
     mda, fr = (float(x) for x in re.findall(r"g\(r\) at the last frame, just beyond contact: ([\d.]+)", out))
     assert abs(mda - fr) < 0.01  # two libraries, two files, one g(r)
-    examples = {p.stem for p in (DOCS / "examples").glob("*.py")}
+    assert tutorial_code_is_the_examples()
+
+
+def tutorial_code_is_the_examples() -> bool:
+    """The tutorial shows its examples inline (readable without building the docs); each Python
+    block is the example file it links to (docs/examples/NAME.py, after its module docstring),
+    in the tutorial's order, and every example is shown."""
     tutorial = (DOCS / "tutorial.md").read_text()
-    assert examples == set(re.findall(r"literalinclude\} examples/(\w+)\.py", tutorial))
+    blocks = re.findall(r"```python\n(.*?)```", tutorial, flags=re.S)
+    named = re.findall(r"\{download\}`(\w+)\.py <examples/", tutorial)
+    examples = sorted(p.stem for p in (DOCS / "examples").glob("*.py"))
+    assert sorted(named) == examples and len(blocks) == len(named), (named, examples, len(blocks))
+    for name, block in zip(named, blocks):
+        source = (DOCS / "examples" / f"{name}.py").read_text()
+        assert source.rstrip().endswith(block.rstrip()), f"docs/tutorial.md's code for {name}.py is not the file's"
+        assert len(block.strip().splitlines()) >= len(source.strip().splitlines()) - 8, name  # all but the docstring
+    return True
+
+
+def test_the_tutorial_shows_its_examples_as_they_are():
+    assert tutorial_code_is_the_examples()
 
 
 def tutorial_commands() -> list[str]:

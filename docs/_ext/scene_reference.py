@@ -1,20 +1,21 @@
-"""A Sphinx extension: the scene reference, generated from the schema when the docs are built.
-
-A page holding a block ``{scene-reference}`` (a fenced directive with no body) gets, in its
-place, one section per scene section with a table of every key (type, default, allowed range
-or choices, meaning), read from the dataclasses of :mod:`granular.scene` and
-:mod:`granular.render.settings` and their ``param`` metadata, and then every shipped scene with
-its description and TOML. Nothing generated is committed, so the page cannot drift from the code.
+"""The scene reference, generated from the schema: one section per scene section with a table of
+every key (type, default, allowed range or choices, meaning), read from the dataclasses of the
+scene sections and their ``param`` metadata, then every shipped scene with its description and
+TOML. It is committed inside docs/scenes.md, between the two marker lines, so the page reads
+whole without building; ``python docs/_ext/scene_reference.py`` writes it again, and
+tests/test_docs.py fails when the committed text is not what the code gives.
 """
 
 from __future__ import annotations
 
-import re
+from pathlib import Path
 
 from granular.scene import OPTIONAL_SECTIONS, SECTIONS, load_scene, shipped_scenes
 from granular.schema import field_reference
 
-BLOCK = re.compile(r"^```\{scene-reference\}[^\n]*\n```[ \t]*$", re.M)
+PAGE = Path(__file__).resolve().parent.parent / "scenes.md"
+BEGIN = "<!-- generated from the schema by docs/_ext/scene_reference.py: do not edit below -->"
+END = "<!-- end of the generated reference -->"
 
 
 def _cell(text: str) -> str:
@@ -62,11 +63,25 @@ def reference_markdown() -> str:
     return "\n".join(lines)
 
 
-def _source_read(app, docname: str, source: list[str]) -> None:
-    if BLOCK.search(source[0]):
-        source[0] = BLOCK.sub(lambda _: reference_markdown(), source[0])
+def page_with_reference(text: str) -> str:
+    """docs/scenes.md's text with the generated part between the markers made anew.
+
+    Args:
+        text: the page as it is (it must hold both markers).
+
+    Returns:
+        The page as it should be.
+    """
+    head, _, rest = text.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    if not rest or END not in rest:
+        raise ValueError(f"{PAGE} lacks the markers of the generated reference")
+    return f"{head}{BEGIN}\n\n{reference_markdown()}\n{END}{tail}"
 
 
-def setup(app):
-    app.connect("source-read", _source_read)
-    return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
+if __name__ == "__main__":
+    import sys
+
+    sys.path.insert(0, str(PAGE.parent.parent))
+    PAGE.write_text(page_with_reference(PAGE.read_text()))
+    print(f"wrote {PAGE}")

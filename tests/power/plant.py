@@ -20,6 +20,8 @@ The errors (``PLANTS``), each the size the statistical tests claim to resolve:
   not resolved, and the pair passes through each other (a pair in contact never collides);
 - ``verlet_pair_stepped``: one pair of spheres in a thousand never enters stepped's Verlet
   lists (so stepped never sees it collide, nor overlap);
+- ``gathered_lists_stepped``: the device layout of stepped's Verlet lists (gathered sphere by
+  sphere, the Vulkan path) misses one pair in a thousand, the CPU's lists keep it;
 - ``rescale_stepped``: stepped's rescale scales the velocities but not the spins;
 - ``friction_stepped``: stepped ignores Walton friction (beta0 in every collision);
 - ``orientation_stepped``: stepped turns orientations the wrong way;
@@ -215,6 +217,28 @@ def plant_verlet_pair_stepped() -> None:
     sys.modules["planted_pair_slots"] = module
     spec.loader.exec_module(module)
     verlet.pair_slots = module.pair_slots
+
+
+def plant_gathered_lists_stepped() -> None:
+    """verlet.build_lists_gather (the lists of the Vulkan layout) with one more condition on a
+    pair, compiled from a file of its own as for ``verlet_pair_stepped``."""
+    import granular.engines.verlet as verlet
+
+    source = inspect.getsource(verlet.build_lists_gather)
+    test = "if r2 < cut2:"
+    if source.count(test) != 1:
+        raise RuntimeError(f"cannot plant gathered_lists_stepped: build_lists_gather no longer has {test!r}")
+    source = source.replace(test, "if r2 < cut2 and not pair_dropped(i, j):")
+    folder = Path(tempfile.mkdtemp(prefix="granular_plant_"))
+    path = folder / "planted_gather.py"
+    path.write_text("import granular.engines.verlet as _verlet\n"
+                    "globals().update({k: v for k, v in vars(_verlet).items() if not k.startswith('__')})\n"
+                    "from plant import pair_dropped\n\n" + source)
+    spec = importlib.util.spec_from_file_location("planted_gather", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["planted_gather"] = module
+    spec.loader.exec_module(module)
+    verlet.build_lists_gather = module.build_lists_gather
 
 
 def plant_rescale_stepped() -> None:
@@ -428,6 +452,8 @@ PLANTS = {
     "dropped_collision_stepped": (plant_dropped_collision_stepped,
                                   "stepped: one collision in 1000 not resolved (the pair passes through)"),
     "verlet_pair_stepped": (plant_verlet_pair_stepped, "stepped: one pair in 1000 missing from the Verlet lists"),
+    "gathered_lists_stepped": (plant_gathered_lists_stepped,
+                               "stepped's device layout: one pair in 1000 missing from the gathered lists"),
     "rescale_stepped": (plant_rescale_stepped, "stepped's rescale leaves the spins unscaled"),
     "friction_stepped": (plant_friction_stepped, "stepped ignores Walton friction"),
     "orientation_stepped": (plant_orientation_stepped, "stepped turns orientations backwards"),

@@ -35,6 +35,7 @@ FILES = {
     "dropped_collision_edmd": ["test_edmd.py", "test_initial.py"],
     "dropped_collision_stepped": ["test_stepped.py"],
     "verlet_pair_stepped": ["test_stepped.py"],
+    "gathered_lists_stepped": ["test_stepped_launches.py", "test_vulkan.py"],
     "rescale_stepped": ["test_stepped.py"],
     "friction_stepped": ["test_stepped.py"],
     "orientation_stepped": ["test_stepped.py"],
