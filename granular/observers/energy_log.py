@@ -141,7 +141,7 @@ class EnergyLog(Observer):
         self._pending.append(log_row(sim))
         self.points += 1
         waited = wallclock.monotonic() - self._written_at
-        if waited >= self.write_interval and waited >= WRITE_SHARE * self._write_seconds:
+        if self.write_interval <= 0 or (waited >= self.write_interval and waited >= WRITE_SHARE * self._write_seconds):
             self.write()
 
     def write(self) -> None:
