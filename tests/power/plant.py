@@ -196,49 +196,43 @@ def plant_dropped_collision_stepped() -> None:
     stepped.resolve, stepped.contact_time = resolve_dropping, contact_time_passing
 
 
-def plant_verlet_pair_stepped() -> None:
-    """verlet.pair_slots (the list build of stepped) with one more condition on a pair: its
-    source is rewritten and compiled from a file of its own (Taichi needs a function's source),
-    in a module that sees what the verlet module sees."""
+def _verlet_with_a_dropped_pair(name: str, test: str, condition: str):
+    """The verlet module's function ``name`` with ``condition`` added to its pair test ``test``:
+    its source is rewritten and compiled from a file of its own (Taichi needs a function's
+    source), in a module that sees what the verlet module sees; returned for the caller to put
+    in place."""
     import granular.engines.verlet as verlet
 
-    source = inspect.getsource(verlet.pair_slots)
-    test = "if r2 < cut2:"
+    source = inspect.getsource(getattr(verlet, name))
     if source.count(test) != 1:
-        raise RuntimeError(f"cannot plant verlet_pair_stepped: verlet.pair_slots no longer has {test!r}")
-    source = source.replace(test, "if r2 < cut2 and not pair_dropped(i, sorted_ids[s]):")
+        raise RuntimeError(f"cannot plant a dropped pair: verlet.{name} no longer has {test!r}")
+    source = source.replace(test, test[:-1] + f" and not {condition}:")
     folder = Path(tempfile.mkdtemp(prefix="granular_plant_"))
-    path = folder / "planted_pair_slots.py"
+    module_name = f"planted_{name}"
+    path = folder / f"{module_name}.py"
     path.write_text("import granular.engines.verlet as _verlet\n"
                     "globals().update({k: v for k, v in vars(_verlet).items() if not k.startswith('__')})\n"
                     "from plant import pair_dropped\n\n" + source)
-    spec = importlib.util.spec_from_file_location("planted_pair_slots", path)
+    spec = importlib.util.spec_from_file_location(module_name, path)
     module = importlib.util.module_from_spec(spec)
-    sys.modules["planted_pair_slots"] = module
+    sys.modules[module_name] = module
     spec.loader.exec_module(module)
-    verlet.pair_slots = module.pair_slots
+    return getattr(module, name)
+
+
+def plant_verlet_pair_stepped() -> None:
+    """verlet.pair_slots (the list build of stepped) drops one pair in DROP_EVERY."""
+    import granular.engines.verlet as verlet
+
+    verlet.pair_slots = _verlet_with_a_dropped_pair("pair_slots", "if r2 < cut2:", "pair_dropped(i, sorted_ids[s])")
 
 
 def plant_gathered_lists_stepped() -> None:
-    """verlet.build_lists_gather (the lists of the Vulkan layout) with one more condition on a
-    pair, compiled from a file of its own as for ``verlet_pair_stepped``."""
+    """verlet.build_lists_gather (the lists of the Vulkan layout) drops one pair in DROP_EVERY."""
     import granular.engines.verlet as verlet
 
-    source = inspect.getsource(verlet.build_lists_gather)
-    test = "if r2 < cut2:"
-    if source.count(test) != 1:
-        raise RuntimeError(f"cannot plant gathered_lists_stepped: build_lists_gather no longer has {test!r}")
-    source = source.replace(test, "if r2 < cut2 and not pair_dropped(i, j):")
-    folder = Path(tempfile.mkdtemp(prefix="granular_plant_"))
-    path = folder / "planted_gather.py"
-    path.write_text("import granular.engines.verlet as _verlet\n"
-                    "globals().update({k: v for k, v in vars(_verlet).items() if not k.startswith('__')})\n"
-                    "from plant import pair_dropped\n\n" + source)
-    spec = importlib.util.spec_from_file_location("planted_gather", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["planted_gather"] = module
-    spec.loader.exec_module(module)
-    verlet.build_lists_gather = module.build_lists_gather
+    verlet.build_lists_gather = _verlet_with_a_dropped_pair("build_lists_gather", "if r2 < cut2:",
+                                                            "pair_dropped(i, j)")
 
 
 def plant_rescale_stepped() -> None:
