@@ -46,15 +46,28 @@ def state_from_checkpoint(ck: Checkpoint, scene: Scene):
                             orientation="state.orientation" in a)
 
 
-def snapshot_trigger(scene: Scene) -> AnyOf:
-    """The ``[snapshots]`` schedule: every so many collisions per particle and/or log-spaced in time."""
-    sn = scene.snapshots
+def schedule_trigger(scene: Scene, section) -> AnyOf:
+    """A section's schedule (``[snapshots]``, ``[analysis]``): every so many collisions per
+    particle and/or log-spaced in time from the log's first time.
+
+    Args:
+        scene: the scene (its log's first time and its start's mean free time).
+        section: the section with ``every_collisions_per_particle`` and ``points_per_decade``.
+
+    Returns:
+        The trigger (either part, or both).
+    """
     parts = []
-    if sn.every_collisions_per_particle is not None:
-        parts.append(EveryCollisions(sn.every_collisions_per_particle))
-    if sn.points_per_decade is not None:
-        parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), sn.points_per_decade))
+    if section.every_collisions_per_particle is not None:
+        parts.append(EveryCollisions(section.every_collisions_per_particle))
+    if section.points_per_decade is not None:
+        parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), section.points_per_decade))
     return AnyOf(tuple(parts))
+
+
+def snapshot_trigger(scene: Scene) -> AnyOf:
+    """The ``[snapshots]`` schedule (:func:`schedule_trigger`)."""
+    return schedule_trigger(scene, scene.snapshots)
 
 
 def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> list:
@@ -76,14 +89,8 @@ def snapshot_observers(scene: Scene, out_dir: Path, resume: bool = False) -> lis
 
 
 def analysis_trigger(scene: Scene) -> AnyOf:
-    """The ``[analysis]`` schedule: every so many collisions per particle and/or log-spaced in time."""
-    an = scene.analysis
-    parts = []
-    if an.every_collisions_per_particle is not None:
-        parts.append(EveryCollisions(an.every_collisions_per_particle))
-    if an.points_per_decade is not None:
-        parts.append(LogSpacedTime(scene.log.first_time * mean_free_time0(scene), an.points_per_decade))
-    return AnyOf(tuple(parts))
+    """The ``[analysis]`` schedule (:func:`schedule_trigger`)."""
+    return schedule_trigger(scene, scene.analysis)
 
 
 def build_simulation(scene: Scene, out_dir: Path | None, progress: bool = False,
