@@ -301,8 +301,95 @@ def _expected_figures(results):
     return [None, rows]    # the first table (homogeneity) holds no ensemble means
 
 
+def _by_params(results, *keys):
+    """The runs' groups sorted by the named job parameters."""
+    return sorted(_groups(results).values(), key=lambda rs: tuple(rs[0]["job"]["params"][k] for k in keys))
+
+
+def _expected_driven(results):
+    """Per (e, beta): T and R/T of each engine (each run's mean after the settling, then mean and
+    standard error over seeds) and the paired-engine difference of R/T in per cent."""
+    points: dict = {}
+    for runs in _by_params(results, "e", "beta", "engine"):
+        p = runs[0]["job"]["params"]
+        per_run = []
+        for r in runs:
+            s = np.asarray(r["rows"]["collisions_per_particle"], dtype=float)
+            keep = s >= driven.STEADY_SETTLE
+            T = np.asarray(r["rows"]["temperature_translational"], dtype=float)[keep]
+            R = np.asarray(r["rows"]["temperature_rotational"], dtype=float)[keep]
+            per_run.append((T.mean(), (R / T).mean()))
+        a = np.array(per_run)
+        points.setdefault((p["e"], p["beta"]), {})[p["engine"]] = (a.mean(axis=0), _sem(a))
+    rows = []
+    for key in sorted(points):
+        q = points[key]
+        md, ds = q["edmd"], q["dsmc"]
+        diff = md[0][1] / ds[0][1] - 1.0
+        err = math.hypot(md[1][1], ds[1][1]) / ds[0][1]
+        rows.append({2: (md[0][0], md[1][0]), 3: (ds[0][0], ds[1][0]), 4: (md[0][1], md[1][1]),
+                     5: (ds[0][1], ds[1][1]), 6: (100 * diff, 100 * err)})
+    return [rows]
+
+
+def _expected_mpemba(results):
+    """Per engine: the crossing time of each (hot, cold) pair of seeds, from a straight line through
+    T_hot - T_cold near its first sign change, in mean free times; mean and standard error."""
+    from granular import theory
+
+    mft = theory.mean_free_time(driven.PHI, 1.0)
+    t = driven.mpemba_times()
+    xi2 = driven.strength_for(driven.MPEMBA_E, driven.MPEMBA_BETA, driven.K, driven.PHI)
+    T_hot, T_cold = (theory.driven_temperatures_vs_time(t, driven.MPEMBA_E, driven.MPEMBA_BETA, driven.K, driven.PHI,
+                                                        xi2, *start)[0] for start in (driven.MPEMBA_HOT, driven.MPEMBA_COLD))
+    t_theory = theory.crossing_time(t, T_hot, T_cold) / mft
+    groups = _groups(results)
+    rows = []
+    for kind in driven.ENGINES:
+        hot, cold = groups[f"hot {kind}"], groups[f"cold {kind}"]
+        times = np.concatenate([[0.0], np.asarray(hot[0]["rows"]["time"], dtype=float)])
+        crossings = []
+        for h, c in zip(hot, cold):
+            d = (np.concatenate([[driven.MPEMBA_HOT[0]], h["rows"]["temperature_translational"]])
+                 - np.concatenate([[driven.MPEMBA_COLD[0]], c["rows"]["temperature_translational"]]))
+            i = int(np.argmax(d < 0))
+            rough = times[i - 1] + (times[i] - times[i - 1]) * d[i - 1] / (d[i - 1] - d[i])
+            near = np.abs(times - rough) <= driven.FIT_HALF_WIDTH * mft
+            slope, intercept = np.polyfit(times[near], d[near], 1)
+            crossings.append((-intercept / slope if slope < 0 else rough) / mft)
+        c = np.array(crossings)
+        rows.append({2: (c.mean(), _sem(c)), 3: (t_theory - c.mean(), None)})
+    return [rows]
+
+
+def _expected_shear(results):
+    """Per (e, beta): a* (from each run's mean T in the window), eta* = -P_xy / (p a*), the two
+    normal stress differences and R/T over the window; mean and standard error over seeds."""
+    from granular import theory
+
+    rows = []
+    for runs in _by_params(results, "e", "beta"):
+        values = {k: [] for k in ("a", "eta", "n1", "n2", "ratio")}
+        for r in runs:
+            rec = {k: np.asarray(v, dtype=float) for k, v in r["rows"].items()}
+            s = rec["collisions_per_particle"]
+            w = s >= min(shear.SETTLE, 0.25 * s[-1]) - 1e-9
+            T, R = rec["temperature_translational"][w], rec["temperature_rotational"][w]
+            p = 6.0 * shear.PHI / math.pi * T
+            a = shear.RATE / theory.viscosity_frequency(shear.PHI, 1.0) / math.sqrt(T.mean())
+            values["a"].append(a)
+            values["eta"].append(-(rec["pressure_xy"][w] / p).mean() / a)
+            values["n1"].append(((rec["pressure_xx"][w] - rec["pressure_yy"][w]) / p).mean())
+            values["n2"].append(((rec["pressure_yy"][w] - rec["pressure_zz"][w]) / p).mean())
+            values["ratio"].append((R / T).mean())
+        m = {k: (np.mean(v), _sem(np.array(v))) for k, v in values.items()}
+        rows.append({3: m["a"], 5: m["eta"], 7: m["n1"], 9: m["n2"], 11: m["ratio"]})
+    return [rows]
+
+
 EXPECTED = {"enskog": _expected_enskog, "initial_rates": _expected_rates, "ratio": _expected_ratio,
-            "cumulants": _expected_cumulants, "engines": _expected_engines, "figures": _expected_figures}
+            "cumulants": _expected_cumulants, "engines": _expected_engines, "figures": _expected_figures,
+            "driven": _expected_driven, "mpemba": _expected_mpemba, "shear": _expected_shear}
 
 
 def _plotted(figure) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:

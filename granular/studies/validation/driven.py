@@ -169,8 +169,11 @@ def _run_means(run: dict) -> dict:
 
 
 def _mean_err(values) -> tuple[float, float]:
-    a = np.asarray(values, dtype=float)
-    return float(a.mean()), (float(a.std(ddof=1) / math.sqrt(len(a))) if len(a) > 1 else math.nan)
+    """Mean and standard error over seeds (:func:`.ensemble.mean_error`), as plain floats."""
+    from . import ensemble
+
+    mean, err = ensemble.mean_error(values)
+    return float(mean), float(err)
 
 
 def steady_report(results: list[dict], planned: int, out) -> tuple[str, str]:
